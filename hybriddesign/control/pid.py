@@ -132,7 +132,7 @@ def pid_law(gains: PIDGains, dt: float, state: Sequence[Any], reference: Any, me
     if gains.td > 0:
         derivative = (gains.tf * derivative + gains.kp * gains.td * (x - x_prev)) / (gains.tf + dt)
     v = gains.kp * x + integral + derivative + gains.kff * reference + feedforward
-    u = ops.fmin(ops.fmax(v, gains.u_min), gains.u_max)
+    u = ops.hard_min(ops.hard_max(v, gains.u_min), gains.u_max)
     if math.isfinite(gains.ti):
         tracking = 1.0 if gains.tracking_time <= dt else dt / gains.tracking_time  # T_t may underflow to 0
         integral = integral + (dt * gains.kp / gains.ti * error + tracking * (u - v))

@@ -191,7 +191,7 @@ def rigid_body_rhs(p: AirframeParams, state: Any, rotor_speeds: Any, wind: Any =
     acc = []
     for i in range(3):
         v_rel = vel[i] - wind[i]
-        drag = -p.linear_drag[i] * v_rel - p.quadratic_drag[i] * v_rel * ops.fabs(v_rel)
+        drag = -p.linear_drag[i] * v_rel - p.quadratic_drag[i] * v_rel * ops.hard_abs(v_rel)
         gravity = p.mass * GRAVITY if i == 2 else 0.0
         acc.append((rot[i, 2] * fz + gravity + drag) / p.mass)
 

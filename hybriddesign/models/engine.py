@@ -275,7 +275,7 @@ def throttle_mass_flow(p: EngineParams, throttle: Any, manifold_pressure: Any) -
     g = p.heat_capacity_ratio
     critical = (2.0 / (g + 1.0)) ** (g / (g - 1.0))
     pr = ops.smooth_max(manifold_pressure / p.ambient_pressure, critical, 200.0)
-    arg = ops.fmax(2.0 * g / (g - 1.0) * (pr ** (2.0 / g) - pr ** ((g + 1.0) / g)), 0.0)
+    arg = ops.hard_max(2.0 * g / (g - 1.0) * (pr ** (2.0 / g) - pr ** ((g + 1.0) / g)), 0.0)
     eps = p.orifice_smoothing
     psi = ops.sqrt(arg + eps) - math.sqrt(eps)
     area = math.pi / 4.0 * p.throttle_bore**2 * throttle_area_fraction(p, throttle)

@@ -6,8 +6,11 @@ so the same expression evaluates numerically and builds a symbolic graph:
 >>> import casadi as ca
 >>> softplus(1.0), softplus(ca.SX.sym("x"))  # doctest: +SKIP
 
-Non-smooth operations (``abs``, ``max``, ``clip``) come in smooth versions with an
-explicit sharpness, so gradients exist everywhere for optimisers and integrators.
+Operations are smooth by default: ``abs``, ``max``, ``min`` and ``clip`` come as
+``smooth_*`` with an explicit sharpness, so gradients exist everywhere for optimisers
+and integrators. The non-smooth originals are named ``hard_*`` so that each use is
+visible; :func:`count_nonsmooth` counts them in a CasADi graph (the contract tests pin
+the count of each plant and of the sizing NLP).
 """
 
 from __future__ import annotations
@@ -47,8 +50,8 @@ tan = _unary(np.tan, ca.tan)
 tanh = _unary(np.tanh, ca.tanh)
 arctan = _unary(np.arctan, ca.atan)
 arcsin = _unary(np.arcsin, ca.asin)
-fabs = _unary(np.abs, ca.fabs)
-sign = _unary(np.sign, ca.sign)
+hard_abs = _unary(np.abs, ca.fabs)
+hard_sign = _unary(np.sign, ca.sign)
 log1p = _unary(np.log1p, ca.log1p)
 expm1 = _unary(np.expm1, ca.expm1)
 
@@ -58,21 +61,40 @@ def arctan2(y: Any, x: Any) -> Any:
     return ca.atan2(y, x) if _casadi(y, x) else np.arctan2(y, x)
 
 
-def fmax(a: Any, b: Any) -> Any:
+def hard_max(a: Any, b: Any) -> Any:
     """Elementwise (non-smooth) maximum."""
     return ca.fmax(a, b) if _casadi(a, b) else np.maximum(a, b)
 
 
-def fmin(a: Any, b: Any) -> Any:
+def hard_min(a: Any, b: Any) -> Any:
     """Elementwise (non-smooth) minimum."""
     return ca.fmin(a, b) if _casadi(a, b) else np.minimum(a, b)
 
 
-def where(cond: Any, a: Any, b: Any) -> Any:
+def hard_where(cond: Any, a: Any, b: Any) -> Any:
     """``a`` where ``cond`` else ``b`` (``if_else`` for symbols; not differentiable at the switch)."""
     if _casadi(cond, a, b):
         return ca.if_else(cond, a, b)
     return np.where(cond, a, b)
+
+
+NONSMOOTH_OPS = {getattr(ca, name): name for name in (
+    "OP_FMIN", "OP_FMAX", "OP_IF_ELSE_ZERO", "OP_FABS", "OP_SIGN", "OP_FLOOR", "OP_CEIL", "OP_FMOD",
+    "OP_LT", "OP_LE", "OP_EQ", "OP_NE", "OP_NOT", "OP_AND", "OP_OR")}
+
+
+def count_nonsmooth(fn: ca.Function) -> dict[str, int]:
+    """Non-smooth operations in an SX Function's graph, by CasADi op name (``OP_FMAX``: 2).
+
+    Comparisons count too: they feed ``if_else`` switches. An MX Function is expanded first.
+    """
+    sx = fn if fn.is_a("SXFunction") else fn.expand()
+    counts: dict[str, int] = {}
+    for k in range(sx.n_instructions()):
+        name = NONSMOOTH_OPS.get(sx.instruction_id(k))
+        if name:
+            counts[name] = counts.get(name, 0) + 1
+    return counts
 
 
 def softplus(x: Any, sharpness: float = 1.0) -> Any:
@@ -81,7 +103,7 @@ def softplus(x: Any, sharpness: float = 1.0) -> Any:
     Written in the overflow-safe form ``max(x,0) + log1p(exp(-|k x|)) / k``.
     """
     k = sharpness
-    return fmax(x, 0.0) + log1p(exp(-fabs(k * x))) / k
+    return hard_max(x, 0.0) + log1p(exp(-hard_abs(k * x))) / k
 
 
 def smooth_abs(x: Any, eps: float) -> Any:
@@ -105,8 +127,8 @@ def rounded_negative_part(x: Any, width: float) -> Any:
     ``-x^2 / (2 w)`` on ``[-w, 0]``, ``x + w/2`` below: monotone, slope 0 at 0 and 1 from
     ``-w`` down (a Huber-type corner of width ``w``).
     """
-    m = fmin(x, 0.0)
-    return where(m < -width, m + 0.5 * width, -m * m / (2.0 * width))
+    m = hard_min(x, 0.0)
+    return hard_where(m < -width, m + 0.5 * width, -m * m / (2.0 * width))
 
 
 def smooth_clip(x: Any, lo: float, hi: float, sharpness: float) -> Any:

@@ -73,7 +73,7 @@ def curve_power(thrust: Any, thrusts: tuple[Any, Any, Any], powers: tuple[Any, A
     k1, k2 = curve_exponents(thrusts, powers)
     low = powers[0] * ops.exp(k1 * ops.log(thrust / thrusts[0]))
     high = powers[1] * ops.exp(k2 * ops.log(thrust / thrusts[1]))
-    return ops.where(thrust < thrusts[1], low, high)
+    return ops.hard_where(thrust < thrusts[1], low, high)
 
 
 def climb_power_ratio(thrust: Any, diameter: Any, air_density: Any, climb_speed: Any) -> Any:
@@ -178,9 +178,9 @@ def hover_endurance(
     def coeff(p_i, t_i, k):  # mdot = coeff * m^k on a segment
         return fuel_per_joule * rotors * p_i * ops.exp(-k * ops.log(rotors * t_i / GRAVITY))
 
-    low_hi, high_lo = ops.fmin(take_off, knot), ops.fmax(end, knot)
-    low = _power_law_time(ops.fmax(low_hi, end), end, coeff(powers[0], thrusts[0], k1), k1)
-    high = _power_law_time(take_off, ops.fmin(high_lo, take_off), coeff(powers[1], thrusts[1], k2), k2)
+    low_hi, high_lo = ops.hard_min(take_off, knot), ops.hard_max(end, knot)
+    low = _power_law_time(ops.hard_max(low_hi, end), end, coeff(powers[0], thrusts[0], k1), k1)
+    high = _power_law_time(take_off, ops.hard_min(high_lo, take_off), coeff(powers[1], thrusts[1], k2), k2)
     return low + high
 
 

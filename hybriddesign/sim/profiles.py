@@ -59,7 +59,7 @@ def step(time: float, before: float, after: float) -> Signal:
     """``before`` for ``t < time``, ``after`` from ``time`` on [s]."""
     _finite("step", time=time, before=before, after=after)
     return Signal(f"step {before:g} -> {after:g} at {time:g} s",
-                  lambda t: ops.where(t >= time, 0.0 * t + after, 0.0 * t + before))
+                  lambda t: ops.hard_where(t >= time, 0.0 * t + after, 0.0 * t + before))
 
 
 def ramp(start: float, end: float, before: float, after: float) -> Signal:
@@ -69,7 +69,7 @@ def ramp(start: float, end: float, before: float, after: float) -> Signal:
         raise ValueError(f"ramp: end = {end!r} s must be after start = {start!r} s")
     rise, span = after - before, end - start
     return Signal(f"ramp {before:g} -> {after:g} over {start:g}-{end:g} s",
-                  lambda t: before + rise * ((ops.fmin(ops.fmax(t, start), end) - start) / span))
+                  lambda t: before + rise * ((ops.hard_min(ops.hard_max(t, start), end) - start) / span))
 
 
 def piecewise_linear(times: Sequence[float], values: Sequence[float]) -> Signal:

@@ -371,7 +371,7 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions) -> tuple[dict[str,
     climb = hover * vehicle.climb_power_ratio(hover_thrust, v["diameter"], rho, o.climb_speed)
     weight = m_to * vehicle.GRAVITY
     cruise = hover * vehicle.cruise_power_ratio(hover_thrust, v["diameter"], rho, o.cruise_speed, o.drag_area, weight)
-    sustained = ops.fmax(climb, cruise)
+    sustained = ops.hard_max(climb, cruise)
     fuel_per_joule = v["bsfc"] / o.conversion_efficiency
     usable_fuel = o.usable_fuel_fraction * v["fuel"]
     if o.idle_fuel_flow > 0:
@@ -384,7 +384,7 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions) -> tuple[dict[str,
     energy = vehicle.battery_energy(capacity, v["series"] * v["cells"], o.cell_voltage, o.soc_window)
     specific = vehicle.battery_energy(v["capacity"], v["cells"], o.cell_voltage, o.soc_window) / v["battery_mass"]
     battery_only = vehicle.battery_endurance(specific * source_mass, hover, o.battery_reserve)
-    generator = ops.fmin(ops.fmin(bus * v["generator_current"], v["generator_power"]),
+    generator = ops.hard_min(ops.hard_min(bus * v["generator_current"], v["generator_power"]),
                          o.conversion_efficiency * v["engine_power"])
     battery_current = v["c_rate"] * capacity / 3600.0  # C rate x capacity in A
     held = v["series"] * v["cells"] * o.held_cell_voltage
