@@ -15,7 +15,7 @@ the count of each plant and of the sizing NLP).
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import casadi as ca
 import numpy as np
@@ -95,6 +95,21 @@ def count_nonsmooth(fn: ca.Function) -> dict[str, int]:
         if name:
             counts[name] = counts.get(name, 0) + 1
     return counts
+
+
+def jacobians(fn: Callable[..., Any], point: Sequence[Any]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Value of ``fn(*point)`` and its Jacobian with respect to each argument, exact by CasADi AD.
+
+    ``fn`` is any model function written with this module (it is called once on SX
+    symbols shaped like ``point``'s entries). The one way numbers are linearised: plants
+    (``powertrain.linear``), engine maps, converter stages and loop processes all use it.
+    """
+    values = [np.atleast_1d(np.asarray(v, dtype=float)).ravel() for v in point]
+    args = [ca.SX.sym(f"a{i}", v.size) for i, v in enumerate(values)]
+    out = ca.vec(ca.vertcat(fn(*[a if a.numel() > 1 else a[0] for a in args])))
+    grad = ca.Function("jacobians", args, [out, *[ca.jacobian(out, a) for a in args]])
+    value, *jacs = grad(*values)
+    return np.asarray(value, dtype=float).ravel(), [np.asarray(j, dtype=float) for j in jacs]
 
 
 def softplus(x: Any, sharpness: float = 1.0) -> Any:

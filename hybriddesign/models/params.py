@@ -10,6 +10,8 @@ edges (preset files, configs, CSV columns) and the accepted range::
         inertia: float = quantity("kgm2", gt=0, doc="rotor inertia")
 
 Inside, ``Engine.inertia`` is in kg m^2; at the edges the key is ``inertia_kgm2``.
+A field may hold a CasADi symbol instead of a number (a parameter that a fit or a
+parametric MPC varies): ranges are checked on numbers only.
 ``Engine.from_edge({"inertia_kgm2": 0.003})`` converts and validates; a value out of
 range raises ``ValueError`` naming the field, the value and the accepted range.
 """
@@ -181,7 +183,7 @@ def _check_scalar(owner: str, name: str, value: Any, meta: Mapping[str, Any]) ->
 
 def _check_field(owner: str, f: dataclasses.Field, value: Any) -> None:
     meta = f.metadata
-    if "unit" not in meta:
+    if "unit" not in meta or is_symbolic(value):
         return
     name = edge_name(f)
     if isinstance(value, tuple):
@@ -204,6 +206,28 @@ def _check_field(owner: str, f: dataclasses.Field, value: Any) -> None:
         _check_scalar(owner, name, value, meta)
 
 
+def check_quantities(obj: Any, owner: str) -> bool:
+    """Validate every :func:`quantity` field of a dataclass instance; lists become tuples.
+
+    Numbers are checked against their ranges; CasADi symbols (parameters exposed to an
+    optimiser or a fit) pass unchecked. Returns True if every field is numeric, so that
+    cross-field checks can run.
+    """
+    numeric = True
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, list):
+            value = tuple(value)
+            object.__setattr__(obj, f.name, value)
+        if is_symbolic(value):
+            numeric = False
+            continue
+        _check_field(owner, f, value)
+        if f.metadata.get("integer") and not isinstance(value, (int, tuple)):
+            object.__setattr__(obj, f.name, int(value))
+    return numeric
+
+
 @dataclass(frozen=True)
 class Params:
     """Base of all component parameter sets: frozen, SI, validated on creation.
@@ -221,16 +245,13 @@ class Params:
             Params.registry[cls.kind] = cls
 
     def __post_init__(self) -> None:
-        owner = self.kind or type(self).__name__
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, list):
-                value = tuple(value)
-                object.__setattr__(self, f.name, value)
-            _check_field(owner, f, value)
-            if f.metadata.get("integer") and not isinstance(value, (int, tuple)) and not is_symbolic(value):
-                object.__setattr__(self, f.name, int(value))
-        self._check()
+        if check_quantities(self, self.kind or type(self).__name__):
+            self._check()
+
+    @property
+    def is_symbolic(self) -> bool:
+        """True if any field holds a CasADi symbol (a parameter exposed to an optimiser)."""
+        return any(is_symbolic(getattr(self, f.name)) for f in fields(self))
 
     def _check(self) -> None:
         """Cross-field checks; raise ValueError naming the fields."""
