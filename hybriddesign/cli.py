@@ -2,30 +2,54 @@
 
 ::
 
-    hybriddesign run STUDY.toml [--out DIR] [--jobs N] [--scheduler ADDRESS] [--quiet]
-    hybriddesign validate STUDY.toml          # checks only, writes nothing
-    hybriddesign list                         # ready-made studies, study kinds, presets
+    hybriddesign run STUDY.toml [--out DIR] [--jobs N] [--scheduler ADDRESS] [--allow-partial] [--quiet]
+    hybriddesign validate STUDY.toml          # checks only (every sweep point too), writes nothing
+    hybriddesign list [--studies DIR]         # ready-made studies, study kinds, presets
     hybriddesign catalogue [TABLE] [--where QUERY] [--columns A,B] [--sort COL [--descending]] [--limit N]
     hybriddesign report RUN_DIR               # rebuild report.md / report.html of a run
     hybriddesign evaluate DESIGN.toml [--json]  # endurance of one design (headline specs or catalogue names)
 
-Exit codes: 0 success, 2 bad input (nothing written), 1 a run that failed.
+Exit codes: 0 success, 2 bad input (nothing written), 1 a run that failed (or a
+sweep with failed points, unless ``--allow-partial``), 130 interrupted (Ctrl-C),
+143 terminated (SIGTERM). Every error is one line on stderr; ``--debug`` shows
+the traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import difflib
+import io
+import keyword
+import signal
 import sys
+import tokenize
 import tomllib
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 from rich.console import Console
 from rich.table import Table
 
-OK, FAILED, BAD_INPUT = 0, 1, 2
+import hybriddesign
+
+OK, FAILED, BAD_INPUT, INTERRUPTED, TERMINATED = 0, 1, 2, 130, 143
 SUMMARY_METRICS = 20
 PREVIEW_ROWS = 8
+FAILURES_SHOWN = 20
+PIPE_WIDTH = 1000  # columns when stdout is not a terminal: nothing wraps or is cut
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the process is so that run folders are cleaned up as on Ctrl-C."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(BAD_INPUT, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -33,44 +57,103 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse exits 2 on bad usage, 0 on --help
+    except SystemExit as exc:  # argparse exits 2 on bad usage, 0 on --help and --version
         return int(exc.code or 0)
-    out, err = Console(), Console(stderr=True, highlight=False)
-    return args.command(args, out, err)
+    out = Console()
+    if not out.is_terminal:
+        out = Console(width=PIPE_WIDTH)
+    err = Console(stderr=True, highlight=False)
+    with _sigterm_raises():
+        try:
+            return args.command(args, out, err)
+        except KeyboardInterrupt as exc:
+            if args.debug:
+                raise
+            _say(err, "; ".join(["terminated" if isinstance(exc, Terminated) else "interrupted",
+                                 *getattr(exc, "__notes__", [])]))
+            return TERMINATED if isinstance(exc, Terminated) else INTERRUPTED
+        except Exception as exc:  # a bug, not the input: one line unless --debug
+            if args.debug:
+                raise
+            _say(err, f"hybriddesign {args.name}: internal error: {type(exc).__name__}: {exc} "
+                 "(rerun with --debug for the traceback)")
+            return FAILED
+
+
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """While the command runs, SIGTERM raises :class:`Terminated` (main thread only)."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Terminated()
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hybriddesign", description="Design and energy management of hybrid-electric multirotor UAVs.")
+    parser = _Parser(prog="hybriddesign", description="Design and energy management of hybrid-electric multirotor UAVs.")
+    parser.add_argument("--version", action="version", version=f"hybriddesign {hybriddesign.__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks")
     sub = parser.add_subparsers(required=True, metavar="COMMAND")
-    run = sub.add_parser("run", help="run a study config and write its results folder")
+
+    def command(name: str, function: Any, help: str) -> argparse.ArgumentParser:
+        cmd = sub.add_parser(name, help=help, parents=[common])
+        cmd.set_defaults(command=function, name=name)
+        return cmd
+
+    run = command("run", _run, "run a study config and write its results folder")
     run.add_argument("study", type=Path, help="study TOML file")
     run.add_argument("--out", type=Path, default=Path("results"), help="results root (default: ./results)")
     run.add_argument("--jobs", type=int, default=None, help="processes for a sweep")
     run.add_argument("--scheduler", default=None, help="Dask scheduler address for a sweep, e.g. tcp://host:8786")
-    run.add_argument("--quiet", action="store_true", help="no progress bars; print only the results folder")
-    run.set_defaults(command=_run)
-    validate = sub.add_parser("validate", help="check a study config (writes nothing)")
-    validate.add_argument("study", type=Path)
-    validate.set_defaults(command=_validate)
-    listing = sub.add_parser("list", help="ready-made studies, study kinds and hardware presets")
-    listing.add_argument("--studies", type=Path, default=Path("studies"), help="folder of study configs (default: ./studies)")
-    listing.set_defaults(command=_list)
-    cat = sub.add_parser("catalogue", help="query the component catalogue")
+    run.add_argument("--allow-partial", action="store_true", help="exit 0 even if some sweep points failed")
+    run.add_argument("--quiet", action="store_true", help="no progress; print only the results folder")
+    command("validate", _validate, "check a study config and every sweep point (writes nothing)").add_argument(
+        "study", type=Path)
+    listing = command("list", _list, "ready-made studies, study kinds and hardware presets")
+    listing.add_argument("--studies", type=Path, default=None,
+                         help="folder of study configs (default: ./studies, else the package checkout's studies/)")
+    cat = command("catalogue", _catalogue, "query the component catalogue")
     cat.add_argument("table", nargs="?", help="table name (omit to list the tables)")
     cat.add_argument("--where", help="pandas query, e.g. \"mass_kg < 2 and power_w > 1500\"")
     cat.add_argument("--columns", help="comma-separated columns to show")
     cat.add_argument("--sort", help="column to sort by")
     cat.add_argument("--descending", action="store_true", help="sort largest first")
-    cat.add_argument("--limit", type=int, default=30, help="rows to show (default 30)")
-    cat.set_defaults(command=_catalogue)
-    report = sub.add_parser("report", help="rebuild the report of a finished run")
-    report.add_argument("run_dir", type=Path)
-    report.set_defaults(command=_report)
-    evaluate = sub.add_parser("evaluate", help="endurance and constraint slacks of one design file")
+    cat.add_argument("--limit", type=_count, default=30, help="rows to show (default 30)")
+    command("report", _report, "rebuild the report of a finished run").add_argument("run_dir", type=Path)
+    evaluate = command("evaluate", _evaluate, "endurance and constraint slacks of one design file")
     evaluate.add_argument("design", type=Path, help="design TOML ([design] table; see examples/designs/)")
     evaluate.add_argument("--json", action="store_true", help="print one JSON object")
-    evaluate.set_defaults(command=_evaluate)
     return parser
+
+
+def _count(text: str) -> int:
+    """An integer >= 0 (argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 0") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value}: expected an integer >= 0")
+    return value
+
+
+def _table(title: str, *columns: str, right: Sequence[str] = ()) -> Table:
+    """A rich table whose cells wrap (fold) rather than being cut with an ellipsis."""
+    table = Table(title=title)
+    for column in columns:
+        table.add_column(column, overflow="fold", justify="right" if column in right else "left")
+    return table
 
 
 def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
@@ -89,17 +172,38 @@ def _run(args: argparse.Namespace, out: Console, err: Console) -> int:
         _say(out, str(run.path))
     else:
         _summary(run, out)
-    return OK
+    return _sweep_outcome(run, args, err)
+
+
+def _sweep_outcome(run: Any, args: argparse.Namespace, err: Console) -> int:
+    """Each failed sweep point's reason on stderr; FAILED unless ``--allow-partial``."""
+    frame = run.tables.get("sweep")
+    failed = frame[frame["status"] != "ok"] if frame is not None else []
+    if not len(failed):
+        return OK
+    axes = list(run.config.sweep.axes)
+    for row in failed.head(FAILURES_SHOWN).to_dict("records"):
+        values = ", ".join(f"{a}={row[a]!r}" for a in axes)
+        _say(err, f"{args.study}: sweep point {row['point']} ({values}) failed: {row['error']}")
+    if len(failed) > FAILURES_SHOWN:
+        _say(err, f"{args.study}: ... and {len(failed) - FAILURES_SHOWN} more failed points")
+    where = f"{run.path / 'tables' / 'sweep.csv'}"
+    if args.allow_partial:
+        _say(err, f"{args.study}: {len(failed)} of {len(frame)} sweep points failed (accepted: --allow-partial); see {where}")
+        return OK
+    _say(err, f"{args.study}: {len(failed)} of {len(frame)} sweep points failed; see {where} "
+         "(--allow-partial accepts a partial sweep)")
+    return FAILED
 
 
 def _summary(run: Any, out: Console) -> None:
     """One screen: study, key metrics, where the results are."""
+    from hybriddesign.report.document import format_metrics
+
     study = run.config.study
-    table = Table(title=f"{study.name} ({study.kind})", show_header=True)
-    table.add_column("metric")
-    table.add_column("value", justify="right")
-    for name, value in list(run.metrics.items())[:SUMMARY_METRICS]:
-        table.add_row(name, f"{value:.6g}" if isinstance(value, float) else str(value))
+    table = _table(f"{study.name} ({study.kind})", "metric", "value", right=("value",))
+    for name, shown in list(format_metrics(run.metrics).items())[:SUMMARY_METRICS]:
+        table.add_row(name, shown)
     if len(run.metrics) > SUMMARY_METRICS:
         table.add_row("...", f"{len(run.metrics) - SUMMARY_METRICS} more in metrics.json")
     out.print(table)
@@ -119,9 +223,8 @@ def _sweep_preview(run: Any, out: Console) -> None:
     frame = run.tables["sweep"]
     axes = list(run.config.sweep.axes)
     columns = ["point", *axes, *metric_columns(frame, axes)[:1], "status"]
-    preview = Table(title=f"first {min(len(frame), PREVIEW_ROWS)} of {len(frame)} points (all in tables/sweep.csv)")
-    for column in columns:
-        preview.add_column(column, justify="right")
+    preview = _table(f"first {min(len(frame), PREVIEW_ROWS)} of {len(frame)} points (all in tables/sweep.csv)",
+                     *columns, right=columns)
     for row in frame[columns].head(PREVIEW_ROWS).itertuples(index=False):
         preview.add_row(*(f"{v:.4g}" if isinstance(v, float) else str(v) for v in row))
     out.print(preview)
@@ -134,7 +237,7 @@ def _say(console: Console, text: str) -> None:
 
 def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
     from hybriddesign.studies import config as cfg
-    from hybriddesign.studies.sweep import points
+    from hybriddesign.studies.sweep import check_points, points
 
     try:
         config = cfg.load(args.study)
@@ -142,32 +245,53 @@ def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
         _say(err, str(exc))
         return BAD_INPUT
     study = config.study
+    if config.sweep is not None:
+        failures = check_points(config)
+        for index, values, message in failures[:FAILURES_SHOWN]:
+            shown = ", ".join(f"{k}={v!r}" for k, v in values.items())
+            _say(err, f"{args.study}: sweep point {index} ({shown}): {message}")
+        if failures:
+            _say(err, f"{args.study}: {len(failures)} sweep points are invalid"
+                 + (f" ({FAILURES_SHOWN} shown)" if len(failures) > FAILURES_SHOWN else ""))
+            return BAD_INPUT
     extent = f", sweep of {len(points(config.sweep, study.seed))} points" if config.sweep else ""
     hardware = ", ".join(f"{role}={ref.component}/{ref.preset}" for role, ref in config.hardware.items()) or "no hardware"
     _say(out, f"{args.study}: ok: study {study.name!r}, kind {study.kind!r}, {hardware}{extent}")
     return OK
 
 
+def _studies_folder(given: Path | None) -> tuple[Path | None, str]:
+    """The study folder to list, or None and what was looked for."""
+    if given is not None:
+        return (given, "") if given.is_dir() else (None, f"--studies {given}: no such folder")
+    candidates = [Path("studies"), Path(hybriddesign.__file__).resolve().parent.parent / "studies"]
+    for folder in candidates:
+        if folder.is_dir() and any(folder.glob("*.toml")):
+            return folder, ""
+    looked = " and ".join(str(c.absolute()) for c in candidates)
+    return None, f"no studies folder (looked in {looked}); pass --studies DIR"
+
+
 def _list(args: argparse.Namespace, out: Console, err: Console) -> int:
     from hybriddesign import presets
     from hybriddesign.studies.registry import kinds
 
-    studies = Table(title=f"Studies in {args.studies}/")
-    for column in ("file", "kind", "description"):
-        studies.add_column(column)
-    for path in sorted(args.studies.glob("*.toml")):
-        studies.add_row(path.name, *_study_summary(path))
-    out.print(studies)
-    registered = Table(title="Study kinds")
-    registered.add_column("kind")
-    registered.add_column("hardware roles")
-    registered.add_column("description")
+    folder, problem = _studies_folder(args.studies)
+    if folder is None and args.studies is not None:
+        _say(err, problem)
+        return BAD_INPUT
+    if folder is None:
+        _say(err, problem)
+    else:
+        studies = _table(f"Studies in {folder}/", "file", "kind", "description")
+        for path in sorted(folder.glob("*.toml")):
+            studies.add_row(path.name, *_study_summary(path))
+        out.print(studies)
+    registered = _table("Study kinds", "kind", "hardware roles", "description")
     for name, spec in sorted(kinds().items()):
         registered.add_row(name, ", ".join(f"{r}={p}" for r, p in spec.hardware.items()), spec.description)
     out.print(registered)
-    parts = Table(title="Hardware presets")
-    parts.add_column("component")
-    parts.add_column("presets")
+    parts = _table("Hardware presets", "component", "presets")
     for component, names in presets.names().items():
         parts.add_row(component, ", ".join(names))
     out.print(parts)
@@ -195,9 +319,7 @@ def _catalogue(args: argparse.Namespace, out: Console, err: Console) -> int:
         _say(err, f"catalogue: {exc}")
         return BAD_INPUT
     if not args.table:
-        listing = Table(title="Catalogue tables")
-        for column in ("table", "rows", "columns"):
-            listing.add_column(column)
+        listing = _table("Catalogue tables", "table", "rows", "columns")
         for name, frame in tables.items():
             listing.add_row(name, str(len(frame)), ", ".join(map(str, frame.columns)))
         out.print(listing)
@@ -207,12 +329,13 @@ def _catalogue(args: argparse.Namespace, out: Console, err: Console) -> int:
         return BAD_INPUT
     try:
         frame = _select(tables[args.table], args)
-    except Exception as exc:  # a bad query or column names the problem
-        _say(err, f"catalogue {args.table}: {type(exc).__name__}: {exc}")
+    except LookupError as exc:
+        _say(err, f"catalogue {args.table}: {exc.args[0]}")
         return BAD_INPUT
-    shown = Table(title=f"{args.table}: {len(frame)} rows" + (f" where {args.where}" if args.where else ""))
-    for column in frame.columns:
-        shown.add_column(str(column))
+    title = f"{args.table}: {len(frame)} rows" + (f" where {args.where}" if args.where else "")
+    if len(frame) > args.limit:
+        title += f" (first {args.limit} shown; --limit N)"
+    shown = _table(title, *map(str, frame.columns))
     for row in frame.head(args.limit).itertuples(index=False):
         shown.add_row(*(f"{v:.4g}" if isinstance(v, float) else str(v) for v in row))
     out.print(shown)
@@ -220,30 +343,56 @@ def _catalogue(args: argparse.Namespace, out: Console, err: Console) -> int:
 
 
 def _select(frame: Any, args: argparse.Namespace) -> Any:
-    """Filter, sort and pick columns of a catalogue table as the options ask."""
+    """Filter, sort and pick columns of a catalogue table as the options ask (``LookupError`` names the problem)."""
+    columns = list(map(str, frame.columns))
+    listed = f"(columns: {', '.join(columns)})"
     if args.where:
-        frame = frame.query(args.where)
+        try:
+            frame = frame.query(args.where)
+        except Exception as exc:  # pandas raises many kinds; the message names the token and the columns
+            raise LookupError(f"--where {args.where!r}: {_query_problem(args.where, columns, exc)} {listed}") from None
     if args.sort:
         if args.sort not in frame.columns:
-            raise KeyError(f"no column {args.sort!r} to sort by (columns: {', '.join(map(str, frame.columns))})")
+            raise LookupError(f"--sort: no column {args.sort!r}{_close(args.sort, columns)} {listed}")
         frame = frame.sort_values(args.sort, ascending=not args.descending)
     if args.columns:
         wanted = [c.strip() for c in args.columns.split(",") if c.strip()]
         missing = [c for c in wanted if c not in frame.columns]
         if missing:
-            raise KeyError(f"no column {', '.join(map(repr, missing))} (columns: {', '.join(map(str, frame.columns))})")
+            raise LookupError(f"--columns: no column {', '.join(map(repr, missing))}{_close(missing[0], columns)} {listed}")
         frame = frame[wanted]
     return frame
 
 
+def _query_problem(query: str, columns: list[str], exc: Exception) -> str:
+    """What is wrong with a ``--where`` query: an unknown name, or pandas' own reason."""
+    try:
+        names = [t.string for t in tokenize.generate_tokens(io.StringIO(query).readline) if t.type == tokenize.NAME]
+    except (tokenize.TokenError, SyntaxError):
+        names = []
+    unknown = [n for n in names if n not in columns and not keyword.iskeyword(n)]
+    if unknown:
+        return f"unknown column {unknown[0]!r}{_close(unknown[0], columns)}"
+    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"not a valid query ({type(exc).__name__}{': ' + reason if reason else ''})"
+
+
+def _close(name: str, known: list[str]) -> str:
+    close = difflib.get_close_matches(name, known, n=2, cutoff=0.5)
+    return f"; did you mean {' or '.join(map(repr, close))}?" if close else ""
+
+
 def _report(args: argparse.Namespace, out: Console, err: Console) -> int:
-    from hybriddesign.report.document import write_report
+    from hybriddesign.report.document import RunFolderError, write_report
 
     try:
         md, page = write_report(args.run_dir)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, RunFolderError) as exc:
         _say(err, str(exc))
         return BAD_INPUT
+    except OSError as exc:
+        _say(err, f"{args.run_dir}: cannot write the report: {exc.strerror or exc}")
+        return FAILED
     _say(out, f"wrote {md} and {page}")
     return OK
 
@@ -262,9 +411,7 @@ def _evaluate(args: argparse.Namespace, out: Console, err: Console) -> int:
     if args.json:
         _say(out, to_json(result))
         return OK
-    shown = Table(title=f"{args.design} ({result['form']}, {result['aircraft']})")
-    shown.add_column("figure")
-    shown.add_column("value", justify="right")
+    shown = _table(f"{args.design} ({result['form']}, {result['aircraft']})", "figure", "value", right=("value",))
     for name, value in result.items():
         if not isinstance(value, dict) and name not in ("form", "aircraft"):
             shown.add_row(name, f"{value:.4g}" if isinstance(value, float) else str(value))

@@ -10,10 +10,13 @@ notebook shows them as they are::
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import PathCollection
 from matplotlib.figure import Figure
 
 # edge unit suffix (as in config keys and metric names) -> how it is printed
@@ -87,9 +90,45 @@ def label_from_name(name: str) -> str:
     return stem.replace("_", " ")
 
 
+def has_data(fig: Figure) -> bool:
+    """Whether any axes of ``fig`` shows data: a line or marker with a finite point, a bar, a patch, an image."""
+    for ax in fig.axes:
+        if ax.patches or ax.images:
+            return True
+        if any(np.isfinite(np.asarray(line.get_xydata(), float)).all(axis=1).any() for line in ax.lines):
+            return True
+        for collection in ax.collections:
+            if isinstance(collection, PathCollection):  # scatter: its path is the marker, the data are offsets
+                offsets = np.asarray(collection.get_offsets(), float).reshape(-1, 2)
+                if np.isfinite(offsets).all(axis=1).any():
+                    return True
+            elif any(len(path.vertices) for path in collection.get_paths()):
+                return True
+    return False
+
+
+def fit_titles(fig: Figure) -> None:
+    """Wrap the figure title and axes titles that are wider than the figure onto more lines."""
+    if not isinstance(fig.canvas, FigureCanvasAgg):  # a bare Figure(): give it the Agg canvas to measure on
+        FigureCanvasAgg(fig)
+    fig.canvas.draw()  # lays the figure out, so that text extents are known
+    renderer = fig.canvas.get_renderer()
+    texts = [fig._suptitle, *(t for ax in fig.axes for t in (ax.title, ax._left_title, ax._right_title))]
+    limit = 0.96 * fig.bbox.width
+    for text in (t for t in texts if t is not None and t.get_text()):
+        for _ in range(3):
+            width = text.get_window_extent(renderer).width
+            if width <= limit:
+                break
+            longest = max(len(line) for line in text.get_text().splitlines())
+            chars = max(10, int(longest * limit / width * 0.95))
+            text.set_text(textwrap.fill(" ".join(text.get_text().split()), chars))
+
+
 def save_figure(fig: Figure, folder: Path, name: str) -> list[Path]:
-    """Write ``fig`` as ``<name>.png`` and ``<name>.svg`` into ``folder``."""
+    """Write ``fig`` as ``<name>.png`` and ``<name>.svg`` into ``folder`` (titles wrapped to fit)."""
     folder.mkdir(parents=True, exist_ok=True)
+    fit_titles(fig)
     paths = [folder / f"{name}.png", folder / f"{name}.svg"]
     for path in paths:
         fig.savefig(path, dpi=STYLE["dpi"], metadata=_fixed_metadata(path.suffix))

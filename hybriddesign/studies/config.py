@@ -358,9 +358,10 @@ def _load_params(role: str, ref: HardwareRef, file: str) -> Params:
     for key, value in ref.overrides.items():
         if key not in known:
             raise ConfigError(file, ref.key_path(role, key), _unknown_key(key, list(known)))
-        if "unit" in known[key].metadata and not _numeric(value):
-            raise ConfigError(file, ref.key_path(role, key), f"{_show(value)} has the wrong type: expected a number"
-                              + (" or a list of numbers" if isinstance(known[key].default, tuple) else ""))
+        listed = isinstance(known[key].default, tuple)
+        if "unit" in known[key].metadata and not _numeric(value, listed):
+            raise ConfigError(file, ref.key_path(role, key), f"{_show(value)} has the wrong type: expected "
+                              + ("a list of numbers" if listed else "a number"))
     try:
         return presets.load(ref.component, ref.preset, ref.overrides)
     except (KeyError, ValueError, TypeError, ArithmeticError) as exc:
@@ -370,10 +371,10 @@ def _load_params(role: str, ref: HardwareRef, file: str) -> Params:
         raise ConfigError(file, path, message) from None
 
 
-def _numeric(value: Any) -> bool:
-    """A number (not a boolean) or a list of numbers."""
-    if isinstance(value, list):
-        return all(_numeric(v) and not isinstance(v, list) for v in value)
+def _numeric(value: Any, listed: bool = False) -> bool:
+    """A number (not a boolean), or with ``listed`` a list of numbers."""
+    if listed:
+        return isinstance(value, list) and all(_numeric(v) for v in value)
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 

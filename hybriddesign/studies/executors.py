@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import signal
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Iterator, Sequence
 
@@ -49,14 +50,18 @@ def _failed(exc: BaseException) -> dict:
     return {"status": "failed", "error": f"worker failed: {type(exc).__name__}: {exc}"}
 
 
-def _one_blas_thread() -> None:
-    """Worker initializer: one BLAS/OpenMP thread per worker process.
+def _init_worker() -> None:
+    """Pool worker initializer: one BLAS/OpenMP thread, and Ctrl-C left to the parent.
 
     The points are small (step responses, short simulations); BLAS threads in every
     worker oversubscribe the cores, and the threading overhead of small matrices
     exceeds their gain (200-point benchmark: 0.83x with them, about 1.4x without).
+    A Ctrl-C reaches the whole process group: the parent stops the sweep (keeping
+    the finished points), so the workers ignore it instead of printing tracebacks.
     """
     global _LIMITS
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler (which raises)
     _LIMITS = threadpoolctl.threadpool_limits(limits=1)
 
 
@@ -64,7 +69,7 @@ def _pool(function: Callable[[Any], dict], tasks: Sequence[Any], jobs: int | Non
     # fork keeps kinds registered at run time (notebooks, tests) visible to the workers
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else None)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_one_blas_thread) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker) as pool:
         futures = {pool.submit(function, task): i for i, task in enumerate(tasks)}
         try:
             for future in as_completed(futures):
@@ -73,8 +78,7 @@ def _pool(function: Callable[[Any], dict], tasks: Sequence[Any], jobs: int | Non
                 except Exception as exc:  # a worker died: the point failed, the sweep goes on
                     yield futures[future], _failed(exc)
         finally:
-            for future in futures:
-                future.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _dask(function: Callable[[Any], dict], tasks: Sequence[Any], jobs: int | None, scheduler: str | None) -> Iterator[tuple[int, dict]]:

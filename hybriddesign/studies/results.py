@@ -11,8 +11,9 @@ A run folder holds::
 
 Writing is atomic: everything goes to a hidden temporary folder beside the final
 one, which is renamed into place only when complete; on any error (or Ctrl-C)
-the temporary folder is removed, so no half-written run folder remains.
-The time stamp is UTC.
+the temporary folder is removed, so no half-written run folder remains. The run
+folder gets the mode the umask gives (``0777 & ~umask``), like any folder. A
+figure without data is not written (the report notes it). The time stamp is UTC.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import re
 import shutil
 import tempfile
@@ -32,7 +34,7 @@ import pandas as pd
 import tomli_w
 
 from hybriddesign.report.document import write_report
-from hybriddesign.report.plots import save_figure
+from hybriddesign.report.plots import has_data, save_figure
 from hybriddesign.studies.registry import StudyResult
 
 
@@ -71,14 +73,19 @@ def write_run(out: Path, resolved: Mapping[str, Any], result: StudyResult, manif
     final = _free_name(parent, f"{now:%Y%m%d-%H%M%S}-{digest}")
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=parent))
     try:
+        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes it 0700
         (tmp / "config.toml").write_text(tomli_w.dumps(dict(resolved)))
         (tmp / "metrics.json").write_text(json.dumps(plain_metrics(result.metrics), indent=2, allow_nan=False) + "\n")
         for name, table in result.tables.items():
             write_table(pd.DataFrame(table), tmp / "tables", safe_name(name))
+        notes = list(result.notes)
         for name, figure in result.figures.items():
-            save_figure(figure, tmp / "figures", safe_name(name))
+            if has_data(figure):
+                save_figure(figure, tmp / "figures", safe_name(name))
+            else:
+                notes.append(f"Figure `{name}` not written: it has no data.")
         manifest = {**manifest, "created_utc": now.strftime("%Y-%m-%d %H:%M:%S"), "config_hash": digest,
-                    "notes": list(result.notes)}
+                    "notes": notes}
         manifest.setdefault("wall_times_s", {})["write"] = time.perf_counter() - start
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2, default=str) + "\n")
         write_report(tmp)
@@ -87,6 +94,31 @@ def write_run(out: Path, resolved: Mapping[str, Any], result: StudyResult, manif
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return final
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def writable_problem(out: Path) -> str:
+    """Why run folders cannot be made under ``out`` (``""`` if they can); leaves nothing behind."""
+    probe = Path(out).absolute()
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"{probe} is not a folder"
+    try:
+        Path(tempfile.mkdtemp(prefix=".hybriddesign-probe-", dir=probe)).rmdir()
+    except OSError as exc:
+        return f"cannot create folders in {probe}: {exc.strerror or exc}"
+    return ""
+
+
+def keep_file(out: Path, resolved: Mapping[str, Any]) -> Path:
+    """Where a sweep keeps its finished points until its run folder is written."""
+    return Path(out) / str(resolved["name"]) / f".sweep-{config_hash(resolved)}.jsonl"
 
 
 def write_table(table: pd.DataFrame, folder: Path, name: str) -> None:

@@ -27,7 +27,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 import hybriddesign
 from hybriddesign.studies import config as cfg
 from hybriddesign.studies.registry import RunContext, StudyResult
-from hybriddesign.studies.results import plain_metrics, write_run
+from hybriddesign.studies.results import keep_file, plain_metrics, writable_problem, write_run
 from hybriddesign.studies.sweep import run_sweep
 
 VERSIONED = ("casadi", "numpy", "scipy", "pandas", "pydantic", "osqp", "cvxpy", "matplotlib", "dask", "distributed")
@@ -38,9 +38,11 @@ class RunError(Exception):
 
 
 class ConsoleContext(RunContext):
-    """The runner's context: rich progress bars and log lines on ``console`` unless quiet.
+    """The runner's context: progress and log lines on ``console`` unless quiet.
 
-    Nested ``progress`` loops share one live display (one bar per loop).
+    On a terminal, nested ``progress`` loops share one live display (one bar per
+    loop); elsewhere (a log file, a pipe) each loop prints plain lines at every
+    tenth of its items. :meth:`notice` lines are printed even when quiet.
     """
 
     def __init__(self, quiet: bool = True, console: Console | None = None) -> None:
@@ -55,6 +57,9 @@ class ConsoleContext(RunContext):
             return
         if total is None and hasattr(items, "__len__"):
             total = len(items)  # type: ignore[arg-type]
+        if not self.console.is_terminal:
+            yield from self._lines(items, total, description or "working")
+            return
         with self._live() as bars:
             task = bars.add_task(description or "working", total=total)
             try:
@@ -63,6 +68,24 @@ class ConsoleContext(RunContext):
                     bars.advance(task)
             finally:
                 bars.remove_task(task)
+
+    def _lines(self, items: Iterable[Any], total: int | None, description: str) -> Iterator[Any]:
+        """Plain progress lines: ``description: done/total (elapsed)`` at each tenth and at the end."""
+        start, shown = time.perf_counter(), 0
+        for done, item in enumerate(items, 1):
+            yield item
+            tenth = done * 10 // total if total else 0
+            if tenth > shown or done == total:
+                shown = tenth
+                self._print(f"{description}: {done}/{total} ({time.perf_counter() - start:.1f} s)")
+
+    def _print(self, message: str) -> None:
+        self.console.print(message, markup=False, highlight=False, soft_wrap=True)
+
+    def notice(self, message: str) -> None:
+        """A line for the run log that is printed even when quiet (an option that has no effect)."""
+        super().log(message)
+        self._print(message)
 
     @contextlib.contextmanager
     def _live(self) -> Iterator[Progress]:
@@ -82,7 +105,7 @@ class ConsoleContext(RunContext):
     def log(self, message: str) -> None:
         super().log(message)
         if not self.quiet:
-            self.console.print(message, markup=False, highlight=False)
+            self._print(message)
 
 
 @dataclass
@@ -124,6 +147,9 @@ def run_study(
     executor : ``"local"``, ``"process"`` or ``"dask"``, overriding the config's choice
 
     Raises ``ConfigError`` (nothing written) or ``RunError`` (no folder left behind).
+    ``out`` is checked before the study runs. A sweep keeps its finished points in
+    ``out/<name>/.sweep-<hash>.jsonl`` until its run folder is written, so that an
+    interrupted sweep (Ctrl-C) resumes when run again with the same config.
     """
     start = time.perf_counter()
     config = cfg.load(source)
@@ -134,26 +160,41 @@ def run_study(
         raise cfg.ConfigError(file, "--scheduler", f"{scheduler!r}: expected an address such as tcp://host:8786")
     if executor is not None and executor not in ("local", "process", "dask"):
         raise cfg.ConfigError(file, "executor", f"{executor!r}: expected 'local', 'process' or 'dask'")
+    root = Path(out) if out is not None else Path("results")
+    problem = writable_problem(root)
+    if problem:
+        raise cfg.ConfigError(file, "--out", f"{root}: {problem}")
     ctx = ConsoleContext(quiet=quiet, console=console)
+    unused = [flag for flag, value in (("--jobs", jobs), ("--scheduler", scheduler)) if value is not None]
+    if unused and config.sweep is None:
+        ctx.notice(f"{file}: {' and '.join(unused)} ignored: the study has no [sweep] (they spread sweep points "
+                   "over processes or a cluster)")
     ctx.timings["validate"] = time.perf_counter() - start
+    resolved = config.resolved()
+    keep = keep_file(root, resolved) if config.sweep is not None else None
     with ctx.stage("run"):
-        result = _execute(config, ctx, executor, jobs, scheduler)
+        result = _execute(config, ctx, executor, jobs, scheduler, keep)
     try:
         metrics = plain_metrics(result.metrics)
     except TypeError as exc:
         raise RunError(f"study {config.study.name!r} ({config.study.kind}) returned a bad metric: {exc}") from None
-    resolved = config.resolved()
     manifest = manifest_for(config, ctx, executor, jobs, scheduler)
-    path = write_run(Path(out) if out is not None else Path("results"), resolved, result, manifest)
+    try:
+        path = write_run(root, resolved, result, manifest)
+    except OSError as exc:
+        raise RunError(f"cannot write the run folder under {root}: {exc.strerror or exc}") from None
+    if keep is not None:
+        keep.unlink(missing_ok=True)
     written = json.loads((path / "manifest.json").read_text())
     return Run(config, metrics, dict(result.tables), dict(result.figures), list(result.notes), path, written)
 
 
-def _execute(config: cfg.StudyConfig, ctx: ConsoleContext, executor: str | None, jobs: int | None, scheduler: str | None) -> StudyResult:
+def _execute(config: cfg.StudyConfig, ctx: ConsoleContext, executor: str | None, jobs: int | None,
+             scheduler: str | None, keep: Path | None) -> StudyResult:
     study = config.study
     try:
         if config.sweep is not None:
-            return run_sweep(config, ctx, executor, jobs, scheduler)
+            return run_sweep(config, ctx, executor, jobs, scheduler, keep)
         result = config.spec.function(study, ctx)
     except (KeyboardInterrupt, RunError):
         raise

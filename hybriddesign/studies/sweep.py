@@ -3,7 +3,9 @@
 Every point is the base config with the swept fields set, validated and run on
 its own (same seed as the base study unless ``seed`` is swept, so points differ
 only in the swept fields). A point that fails, at validation or while running,
-is recorded with its error and the sweep carries on. The result is one table
+is recorded with its error and the sweep carries on; :func:`check_points`
+validates every point without running any. Finished points can be kept in a
+file as they finish, so that an interrupted sweep resumes where it stopped. The result is one table
 row per point: ``point``, the swept fields, the point's metrics, ``status`` and
 ``error``; and a figure of the first metric against the first swept field.
 """
@@ -12,6 +14,8 @@ from __future__ import annotations
 
 import importlib
 import itertools
+import json
+from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
@@ -71,9 +75,24 @@ def run_point(task: tuple[dict, str, str]) -> dict[str, Any]:
         result = config.spec.function(config.study, RunContext(quiet=True))
         return {**dict(result.metrics), "status": "ok", "error": ""}
     except ConfigError as exc:
-        return {"status": "failed", "error": "; ".join(f"{k}: {m}" if k else m for k, m in exc.problems)}
+        return {"status": "failed", "error": _problems(exc)}
     except Exception as exc:  # failure is an answer: recorded for this point
         return {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+
+
+def _problems(exc: ConfigError) -> str:
+    return "; ".join(f"{k}: {m}" if k else m for k, m in exc.problems)
+
+
+def check_points(config: StudyConfig) -> list[tuple[int, dict[str, Any], str]]:
+    """Validate every point's config (nothing runs): ``(index, swept values, problem)`` of each bad one."""
+    bad = []
+    for index, (values, (raw, file, _)) in enumerate(zip(points(config.sweep, config.study.seed), tasks(config))):
+        try:
+            build(raw, file)
+        except ConfigError as exc:
+            bad.append((index, values, _problems(exc)))
+    return bad
 
 
 def run_sweep(
@@ -82,16 +101,40 @@ def run_sweep(
     executor: str | None = None,
     jobs: int | None = None,
     scheduler: str | None = None,
+    keep: Path | None = None,
 ) -> StudyResult:
-    """Run every point of ``config.sweep`` and gather them into one result."""
+    """Run every point of ``config.sweep`` and gather them into one result.
+
+    With ``keep`` (a file), each successful point is appended to it as it finishes
+    and points already there are not run again: an interrupted sweep resumes.
+    """
     settings = config.sweep.settings
     chosen = executors.choose(executor or settings.executor, jobs or settings.jobs, scheduler or settings.scheduler)
     work = tasks(config)
-    ctx.log(f"sweep: {len(work)} points ({settings.mode}) on executor {chosen!r}")
     rows: list[dict | None] = [None] * len(work)
-    finished = executors.run(run_point, work, chosen, jobs or settings.jobs, scheduler or settings.scheduler)
-    for index, row in ctx.progress(finished, total=len(work), description=f"sweep {config.study.name}"):
+    kept = read_kept(keep, len(work)) if keep is not None else {}
+    for index, row in kept.items():
         rows[index] = row
+    todo = [i for i, row in enumerate(rows) if row is None]
+    ctx.log(f"sweep: {len(work)} points ({settings.mode}) on executor {chosen!r}"
+            + (f"; {len(kept)} finished points resumed from {keep}" if kept else ""))
+    finished = executors.run(run_point, [work[i] for i in todo], chosen, jobs or settings.jobs, scheduler or settings.scheduler)
+    try:
+        for j, row in ctx.progress(finished, total=len(todo), description=f"sweep {config.study.name}"):
+            rows[todo[j]] = row
+            if keep is not None and row.get("status") == "ok":
+                _append(keep, todo[j], row)
+    except KeyboardInterrupt as exc:
+        if keep is not None:
+            done = sum(1 for row in rows if row is not None and row.get("status") == "ok")
+            exc.add_note(f"{done} of {len(work)} sweep points kept in {keep}; run the same command again to resume")
+        raise
+    return _gather(config, rows, chosen, len(kept))
+
+
+def _gather(config: StudyConfig, rows: list[dict | None], chosen: str, resumed: int) -> StudyResult:
+    """The sweep table, range metrics, note and figure from every point's row."""
+    settings = config.sweep.settings
     swept = points(config.sweep, config.study.seed)
     table = pd.DataFrame([{"point": i, **values, **(row or {})} for i, (values, row) in enumerate(zip(swept, rows))])
     table = _order_columns(table, list(config.sweep.axes))
@@ -101,12 +144,40 @@ def run_sweep(
                  **_range(table, list(config.sweep.axes))},
         tables={"sweep": table},
         notes=[f"{settings.mode.replace('_', ' ')} sweep of {len(table)} points over "
-               f"{', '.join(f'`{a}`' for a in config.sweep.axes)} on the {chosen} executor; {failed} failed."],
+               f"{', '.join(f'`{a}`' for a in config.sweep.axes)} on the {chosen} executor; {failed} failed"
+               + (f"; {resumed} points resumed from an interrupted run." if resumed else ".")],
     )
     figure = _figure(table, list(config.sweep.axes))
     if figure is not None:
         result.figures["sweep"] = figure
     return result
+
+
+def _append(keep: Path, index: int, row: dict[str, Any]) -> None:
+    """Add one finished point to the keep file (one JSON line, flushed)."""
+    keep.parent.mkdir(parents=True, exist_ok=True)
+    with keep.open("a") as fh:
+        fh.write(json.dumps({"point": index, "row": row}, default=_plain) + "\n")
+
+
+def _plain(value: Any) -> Any:
+    return value.item() if hasattr(value, "item") else str(value)
+
+
+def read_kept(keep: Path, n: int) -> dict[int, dict[str, Any]]:
+    """The successful points of an earlier, interrupted run of the same sweep (damaged lines skipped)."""
+    if not keep.is_file():
+        return {}
+    kept = {}
+    for line in keep.read_text(errors="replace").splitlines():
+        try:
+            entry = json.loads(line)
+            index, row = entry["point"], entry["row"]
+        except (ValueError, TypeError, KeyError):
+            continue  # a line cut short by the interrupt
+        if isinstance(index, int) and 0 <= index < n and isinstance(row, dict) and row.get("status") == "ok":
+            kept[index] = row
+    return kept
 
 
 def _order_columns(table: pd.DataFrame, axes: list[str]) -> pd.DataFrame:
