@@ -9,7 +9,7 @@ import pytest
 from hybriddesign.studies import config as cfg
 from hybriddesign.studies import executors
 from hybriddesign.studies.runner import run_study
-from hybriddesign.studies.sweep import points, run_point, tasks
+from hybriddesign.studies.sweep import check_points, points, run_point, tasks
 
 from test_config import base, widget  # noqa: F401  (widget is a fixture)
 
@@ -141,3 +141,49 @@ def test_pool_workers_run_one_blas_thread_and_the_parent_keeps_its_own():
     rows = dict(executors.run(_blas_threads, [0, 1, 2, 3], "process", jobs=2))
     assert {r["threads"] for r in rows.values()} == {1}
     assert threadpoolctl.threadpool_info() == before  # the limit is lifted after the pool
+
+
+def test_check_points_validates_every_point_without_running(widget):
+    config = cfg.load(base(sweep=GRID))
+    bad = check_points(config)
+    assert [index for index, _, _ in bad] == [4, 5]  # gain -1.0 with both masses
+    index, values, message = bad[0]
+    assert values == {"options.gain": -1.0, "overrides.widget.mass_kg": 1.0}
+    assert message == "options.gain: -1.0 is out of range: expected > 0"
+
+
+def test_an_interrupted_sweep_keeps_its_points_and_resumes(widget, tmp_path, monkeypatch):
+    from hybriddesign.studies import sweep
+
+    calls = []
+
+    def interrupt_at_four(task):
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        calls.append(task)
+        return run_point(task)
+
+    monkeypatch.setattr(sweep, "run_point", interrupt_at_four)
+    grid = {"options.gain": [1.0, 2.0, 3.0], "overrides.widget.mass_kg": [1.0, 3.0]}
+    with pytest.raises(KeyboardInterrupt) as info:
+        run_study(base(sweep=grid), out=tmp_path)
+    kept = list((tmp_path / "widget-test").glob(".sweep-*.jsonl"))
+    assert len(kept) == 1 and len(kept[0].read_text().splitlines()) == 3
+    assert info.value.__notes__ == [f"3 of 6 sweep points kept in {kept[0]}; run the same command again to resume"]
+    assert [p for p in (tmp_path / "widget-test").iterdir() if p.is_dir()] == []  # no run folder yet
+    calls.clear()
+    monkeypatch.setattr(sweep, "run_point", lambda task: calls.append(task) or run_point(task))
+    resumed = run_study(base(sweep=grid), out=tmp_path)
+    assert len(calls) == 3  # only the points not finished before
+    assert not kept[0].exists() and "3 points resumed" in resumed.notes[0]
+    fresh = run_study(base(sweep=grid), out=tmp_path / "fresh")
+    pd.testing.assert_frame_equal(resumed.tables["sweep"], fresh.tables["sweep"])
+
+
+def test_a_damaged_keep_file_line_is_skipped(tmp_path):
+    from hybriddesign.studies.sweep import read_kept
+
+    keep = tmp_path / "k.jsonl"
+    keep.write_text('{"point": 0, "row": {"status": "ok", "a": 1}}\n{"point": 1, "row": {"status": "failed"}}\n'
+                    '{"point": 7, "row": {"status": "ok"}}\n{"point": 2, "ro')
+    assert read_kept(keep, 3) == {0: {"status": "ok", "a": 1}}

@@ -1,1 +1,1 @@
-"""report room of hybriddesign (see DESIGN.md)."""
+"""report room of hybriddesign: the plotting style and the study report (Markdown, HTML); see docs/architecture.md."""
