@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -16,9 +17,11 @@ from hybriddesign.sizing.headline import (
     DesignError, HeadlineDesign, catalogue_space, evaluate_design, evaluate_file, evaluate_headline,
 )
 
-HYBRID = "examples/designs/hybrid_hexa_headline.toml"
-BATTERY = "examples/designs/battery_hexa_headline.toml"
-CATALOGUE = "examples/designs/hybrid_hexa_catalogue.toml"
+DESIGNS = Path(__file__).resolve().parent.parent / "examples" / "designs"  # the suite runs from any folder
+HYBRID = str(DESIGNS / "hybrid_hexa_headline.toml")
+BATTERY = str(DESIGNS / "battery_hexa_headline.toml")
+CATALOGUE = str(DESIGNS / "hybrid_hexa_catalogue.toml")
+BATTERY_CATALOGUE = str(DESIGNS / "battery_hexa_catalogue.toml")
 KEYS = {"endurance_min", "hover_power_w", "feasible", "failing", "slacks", "take_off_mass_kg", "mass_breakdown"}
 
 
@@ -122,7 +125,7 @@ def test_more_fuel_flies_longer_and_more_mass_needs_more_power(fuel, extra, mass
 
 
 def test_cli_json_on_both_forms(capsys):
-    for path in (HYBRID, BATTERY, CATALOGUE, "examples/designs/battery_hexa_catalogue.toml"):
+    for path in (HYBRID, BATTERY, CATALOGUE, BATTERY_CATALOGUE):
         assert main(["evaluate", path, "--json"]) == 0
         result = json.loads(capsys.readouterr().out)
         assert KEYS <= set(result)
@@ -169,7 +172,7 @@ def test_cli_bad_catalogue_row_names_file_row_and_column(tmp_path, monkeypatch, 
 
 
 def test_battery_only_by_catalogue_names():
-    r = evaluate_file("examples/designs/battery_hexa_catalogue.toml")
+    r = evaluate_file(BATTERY_CATALOGUE)
     cat = load_catalogue()
     pack = cat.get("batteries", "Tattu 10000mAh 12S 30C 44.4V AS150U")
     prop = cat.get("propulsors", "KDE7215XF-135 + KDE-CF275-DP @ 46.2 V")

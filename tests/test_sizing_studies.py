@@ -2,6 +2,7 @@
 
 import math
 import statistics
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -179,7 +180,7 @@ def test_unknown_sizing_option_is_a_config_error():
 def test_shipped_studies_validate():
     for name in ("sizing_hexa_endurance", "reproduce_sizing_table32", "reproduce_hybrid_vs_battery",
                  "sizing_thesis_parts"):
-        config = cfg.load(f"studies/{name}.toml")
+        config = cfg.load(Path(__file__).resolve().parent.parent / "studies" / f"{name}.toml")
         assert config.study.kind in ("sizing", "reproduce_sizing_table32", "reproduce_hybrid_vs_battery")
 
 
