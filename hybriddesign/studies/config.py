@@ -71,7 +71,12 @@ class ConfigError(Exception):
         return self.problems[0][1]
 
     def __str__(self) -> str:
-        return "\n".join(f"{self.file}: {key + ': ' if key else ''}{msg}" for key, msg in self.problems)
+        return "\n".join(f"{self.file}: {_printable(key) + ': ' if key else ''}{msg}" for key, msg in self.problems)
+
+
+def _printable(text: str) -> str:
+    """``text`` with control characters escaped (a key may hold any character; a message stays one line)."""
+    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
 
 
 class _TopLevel(pydantic.BaseModel):
@@ -358,7 +363,7 @@ def _load_params(role: str, ref: HardwareRef, file: str) -> Params:
     for key, value in ref.overrides.items():
         if key not in known:
             raise ConfigError(file, ref.key_path(role, key), _unknown_key(key, list(known)))
-        listed = isinstance(known[key].default, tuple)
+        listed = isinstance(known[key].default, tuple) or str(known[key].type).startswith("tuple")
         if "unit" in known[key].metadata and not _numeric(value, listed):
             raise ConfigError(file, ref.key_path(role, key), f"{_show(value)} has the wrong type: expected "
                               + ("a list of numbers" if listed else "a number"))
