@@ -12,7 +12,6 @@ Run: ``python -m benchmarks.simulation``. Each row names the integrator settings
 
 from __future__ import annotations
 
-import casadi as ca
 
 from benchmarks.machine import describe, table
 from hybriddesign import presets
@@ -20,7 +19,7 @@ from hybriddesign.control import damping_optimum as do
 from hybriddesign.control.pid import PIDGains, pid_law
 from hybriddesign.powertrain import topologies as T
 from hybriddesign.sim import metrics, profiles
-from hybriddesign.sim.controllers import Controller, pid_controller
+from hybriddesign.control.laws import TracedLaw, pid_controller
 from hybriddesign.studies.kinds import passive
 from hybriddesign.sim.simulate import simulate
 
@@ -95,7 +94,7 @@ def load_sharing(conv, bus_dc, period, v_ref, offset):
         u, nxt = pid_law(gains, period, state, v_ref, signals[0])
         return [offset + u] * 4, list(nxt)
 
-    return Controller("load_sharing", period, ("bus_voltage",), writes, 3, update,
+    return TracedLaw("load_sharing", period, ("bus_voltage",), writes, 3, update,
                       lambda signals: [0.0, 0.0, v_ref - signals[0]])
 
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from hybriddesign.powertrain.plant import assemble, linearise, steady_state
+from hybriddesign.powertrain.linear import linearise
+from hybriddesign.powertrain.plant import assemble, steady_state
 
 
 def _tank():

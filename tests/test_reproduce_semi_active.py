@@ -244,7 +244,7 @@ def test_semi_active_bus_power_balance_and_source(bus_side):
     assert "input_source" in topo.sources
     flows = topo.flow_values(states, inputs, load)
     p = topo.plant
-    args = (p.pack("states", states), p.pack("inputs", inputs), p.pack("disturbances", load))
+    args = (p.pack("states", states), p.pack("inputs", inputs), p.p0, p.pack("disturbances", load))
     y = dict(zip(p.outputs, np.asarray(p.output(*args)).ravel()))
     assert flows["input_source"] == pytest.approx(48.0 * y["converter_input_current"], rel=1e-12)
 
@@ -256,7 +256,7 @@ def test_sensor_lag_wrapper_is_a_first_order_lag(bus_side):
     assert plant.states[-1] == "bus_voltage_measured" and plant.outputs[-1] == "bus_voltage_measured"
     x = np.r_[24.5, 24.4, 24.3, 23.9, 0.7, 0.0, 23.0]
     u, d = np.full(3, 24.4), np.array([10.0, 0.0, 0.0])
-    f, f0 = np.asarray(plant.rhs(x, u, d)).ravel(), np.asarray(topo.plant.rhs(x[:-1], u, d)).ravel()
+    f, f0 = np.asarray(plant.rhs(x, u, plant.p0, d)).ravel(), np.asarray(topo.plant.rhs(x[:-1], u, topo.plant.p0, d)).ravel()
     np.testing.assert_allclose(f[:-1], f0, rtol=1e-15)
     assert f[-1] == pytest.approx((23.9 - 23.0) / 1e-3)
 

@@ -13,7 +13,7 @@ from hybriddesign.models import ops
 from hybriddesign.powertrain.plant import assemble
 from hybriddesign.sim import profiles
 from hybriddesign.control.pid import pid_law
-from hybriddesign.sim.controllers import Controller, pid_controller
+from hybriddesign.control.laws import TracedLaw, pid_controller
 from hybriddesign.sim.simulate import simulate
 
 R, C = 2.0, 0.5  # RC circuit: tau = 1 s, final value R * i
@@ -138,7 +138,7 @@ def test_pid_law_is_pid_step_exactly(gains, seed):
 
 def counter(name, period, writes):
     """Counts its own samples and writes the count: shows when it updates."""
-    return Controller(name, period, (), (writes,), 1,
+    return TracedLaw(name, period, (), (writes,), 1,
                       lambda state, signals: ([state[0] + 1.0], [state[0] + 1.0]), lambda signals: [0.0])
 
 

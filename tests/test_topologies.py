@@ -132,10 +132,10 @@ def test_linearisation_shapes_and_finite_differences(parts, passive_48v):
         h = 1e-6 * scale[j]
         dx = np.zeros(nx)
         dx[j] = h
-        fd = (np.asarray(p.rhs(x0 + dx, u0, d0)) - np.asarray(p.rhs(x0 - dx, u0, d0))).ravel() / (2 * h)
+        fd = (np.asarray(p.rhs(x0 + dx, u0, p.p0, d0)) - np.asarray(p.rhs(x0 - dx, u0, p.p0, d0))).ravel() / (2 * h)
         np.testing.assert_allclose(lin.A[:, j], fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(lin.A)))
     du = 1e-6
-    fd_b = (np.asarray(p.rhs(x0, u0 + du, d0)) - np.asarray(p.rhs(x0, u0 - du, d0))).ravel() / (2 * du)
+    fd_b = (np.asarray(p.rhs(x0, u0 + du, p.p0, d0)) - np.asarray(p.rhs(x0, u0 - du, p.p0, d0))).ravel() / (2 * du)
     np.testing.assert_allclose(lin.B[:, 0], fd_b, rtol=1e-6)
     # the equilibrium is stable apart from the frozen SoC (zero eigenvalue)
     eig = np.linalg.eigvals(lin.A)

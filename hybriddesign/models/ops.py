@@ -106,7 +106,7 @@ def jacobians(fn: Callable[..., Any], point: Sequence[Any]) -> tuple[np.ndarray,
     """
     values = [np.atleast_1d(np.asarray(v, dtype=float)).ravel() for v in point]
     args = [ca.SX.sym(f"a{i}", v.size) for i, v in enumerate(values)]
-    out = ca.vec(ca.vertcat(fn(*[a if a.numel() > 1 else a[0] for a in args])))
+    out = ca.vec(ca.vertcat(fn(*[a[0] if a.numel() == 1 else a for a in args])))
     grad = ca.Function("jacobians", args, [out, *[ca.jacobian(out, a) for a in args]])
     value, *jacs = grad(*values)
     return np.asarray(value, dtype=float).ravel(), [np.asarray(j, dtype=float) for j in jacs]

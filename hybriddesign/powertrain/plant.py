@@ -1,4 +1,4 @@
-"""A plant: one CasADi ODE ``xdot = f(x, u, d)`` with named states, inputs, disturbances, outputs.
+"""A plant: one CasADi ODE ``xdot = f(x, u, p, d)`` with named states, inputs, parameters, disturbances.
 
 Topologies are written as a function of named symbols::
 
@@ -8,24 +8,37 @@ Topologies are written as a function of named symbols::
 
     plant = assemble("engine", ["speed"], ["throttle"], ["load_torque"], equations)
 
-The same plant feeds simulation, steady state (a CasADi rootfinder), linearisation
-(Jacobians to A, B, C, D) and, later, MPC and trajectory optimisation.
+``p`` holds the parameter fields a caller chose to expose (:func:`expose`: the
+engine inertia as a symbol, say), so that a fit or a parametric MPC can vary them;
+``Plant.p0`` is their nominal value (an empty vector when none is exposed). The same
+plant feeds simulation, steady state (a CasADi rootfinder), linearisation
+(``powertrain.linear``), discretisation (``powertrain.discretise``), MPC and
+trajectory optimisation.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Mapping, Sequence
 
 import casadi as ca
 import numpy as np
 
+from hybriddesign.models.params import Params
+
 Equations = Callable[[Mapping[str, ca.SX], Mapping[str, ca.SX], Mapping[str, ca.SX]], tuple[dict, dict]]
+KINDS = ("states", "inputs", "parameters", "disturbances")
 
 
 @dataclass(frozen=True)
 class Plant:
-    """A named ODE with outputs; ``rhs`` and ``output`` are CasADi Functions of (x, u, d)."""
+    """A named ODE with outputs; ``rhs`` and ``output`` are CasADi Functions of (x, u, p, d).
+
+    ``p0``: nominal values of the exposed ``parameters`` (SI); ``defaults``: values of
+    disturbances that may be left out; ``scales``: typical magnitudes of the states and
+    inputs (SI), for scaling optimisation variables (not limits).
+    """
 
     name: str
     states: tuple[str, ...]
@@ -34,16 +47,22 @@ class Plant:
     outputs: tuple[str, ...]
     rhs: ca.Function
     output: ca.Function
-    defaults: Mapping[str, float] = field(default_factory=dict)  # disturbances that may be left out
+    defaults: Mapping[str, float] = field(default_factory=dict)
+    parameters: tuple[str, ...] = ()
+    p0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    scales: Mapping[str, float] = field(default_factory=dict)
 
     def pack(self, kind: str, values: Mapping[str, float]) -> np.ndarray:
-        """A vector of ``kind`` ("states", "inputs", "disturbances") from a name mapping.
+        """A vector of ``kind`` (one of :data:`KINDS`) from a name mapping.
 
-        A disturbance with a default (``defaults``) may be left out.
+        A disturbance with a default (``defaults``) and a parameter (nominal ``p0``) may
+        be left out.
         """
         names = getattr(self, kind)
         if kind == "disturbances":
             values = {**self.defaults, **values}
+        elif kind == "parameters":
+            values = {**dict(zip(self.parameters, self.p0)), **values}
         missing = [n for n in names if n not in values]
         unknown = [k for k in values if k not in names]
         if missing or unknown:
@@ -64,6 +83,47 @@ class Plant:
             raise KeyError(f"{self.name} has no {kind[:-1]} {name!r} (has {list(names)})")
         return names.index(name)
 
+    def scale(self, kind: str) -> np.ndarray:
+        """Typical magnitudes of the ``kind`` ("states" or "inputs") vector; 1 where none is set."""
+        return np.array([self.scales.get(n, 1.0) for n in getattr(self, kind)])
+
+
+@dataclass(frozen=True)
+class Exposed:
+    """Parameter fields turned into symbols: ``names`` ("engine.inertia"), ``symbols``, nominal ``values``."""
+
+    names: tuple[str, ...] = ()
+    symbols: tuple[ca.SX, ...] = ()
+    values: tuple[float, ...] = ()
+
+    @property
+    def vector(self) -> ca.SX:
+        """The symbols as one column (0 x 1 when none is exposed)."""
+        return ca.vertcat(*self.symbols) if self.symbols else ca.SX(0, 1)
+
+
+def expose(components: Mapping[str, Params], names: Sequence[str]) -> tuple[dict[str, Params], Exposed]:
+    """Copies of ``components`` whose fields named ``"role.field"`` hold SX symbols instead of numbers.
+
+    Only scalar fields can be exposed; an unknown role or field is a KeyError naming
+    the accepted ones.
+    """
+    parts, symbols, values = dict(components), [], []
+    for name in names:
+        role, _, field_name = name.partition(".")
+        if role not in parts:
+            raise KeyError(f"parameter {name!r}: no component {role!r} (components: {sorted(parts)})")
+        scalars = [f.name for f in dataclasses.fields(parts[role])
+                   if isinstance(getattr(components[role], f.name), (int, float)) and "unit" in f.metadata]
+        if field_name not in scalars:
+            raise KeyError(f"parameter {name!r}: {role} has no scalar parameter {field_name!r} "
+                           f"(scalar parameters: {', '.join(scalars)})")
+        symbol = ca.SX.sym(name)
+        values.append(float(getattr(components[role], field_name)))
+        symbols.append(symbol)
+        parts[role] = parts[role].replace(**{field_name: symbol})
+    return parts, Exposed(tuple(names), tuple(symbols), tuple(values))
+
 
 def assemble(
     name: str,
@@ -72,10 +132,14 @@ def assemble(
     disturbances: Sequence[str],
     equations: Equations,
     defaults: Mapping[str, float] | None = None,
+    parameters: Exposed = Exposed(),
+    scales: Mapping[str, float] | None = None,
 ) -> Plant:
     """Build a :class:`Plant` by calling ``equations`` on named SX symbols once.
 
-    ``defaults``: values of disturbances a caller may leave out.
+    ``defaults``: values of disturbances a caller may leave out; ``parameters``: the
+    symbols of :func:`expose` that ``equations`` closes over; ``scales``: typical state
+    and input magnitudes.
     """
     unknown = sorted(set(defaults or {}) - set(disturbances))
     if unknown:
@@ -83,13 +147,16 @@ def assemble(
     x = ca.SX.sym("x", len(states))
     u = ca.SX.sym("u", len(inputs))
     d = ca.SX.sym("d", len(disturbances))
+    p = parameters.vector
     named = lambda names, vec: {n: vec[i] for i, n in enumerate(names)}  # noqa: E731
     xdot, y = equations(named(states, x), named(inputs, u), named(disturbances, d))
     if set(xdot) != set(states):
         raise ValueError(f"{name}: derivatives given for {sorted(xdot)}, states are {sorted(states)}")
-    rhs = ca.Function(f"{name}_rhs", [x, u, d], [ca.vertcat(*[xdot[s] for s in states])], ["x", "u", "d"], ["xdot"])
-    output = ca.Function(f"{name}_output", [x, u, d], [ca.vertcat(*y.values())], ["x", "u", "d"], ["y"])
-    return Plant(name, tuple(states), tuple(inputs), tuple(disturbances), tuple(y), rhs, output, dict(defaults or {}))
+    args, names = [x, u, p, d], ["x", "u", "p", "d"]
+    rhs = ca.Function(f"{name}_rhs", args, [ca.vertcat(*[xdot[s] for s in states])], names, ["xdot"])
+    output = ca.Function(f"{name}_output", args, [ca.vertcat(*y.values())], names, ["y"])
+    return Plant(name, tuple(states), tuple(inputs), tuple(disturbances), tuple(y), rhs, output,
+                 dict(defaults or {}), parameters.names, np.array(parameters.values, dtype=float), dict(scales or {}))
 
 
 @dataclass(frozen=True)
@@ -110,7 +177,7 @@ def steady_state(
     targets: Mapping[str, float] | None = None,
     fixed: Mapping[str, float] | None = None,
 ) -> SteadyState:
-    """Solve ``f(x, u, d) = 0`` (and ``y[k] = target`` for each target) by Newton's method.
+    """Solve ``f(x, u, p0, d) = 0`` (and ``y[k] = target`` for each target) by Newton's method.
 
     Inputs named in ``guess`` are unknowns, solved so that the targets hold (one
     free input per target): the throttle that holds the bus at 48 V, say. States
@@ -129,8 +196,8 @@ def steady_state(
     x = ca.vertcat(*[value.get(s, fixed.get(s)) for s in plant.states])
     u = ca.vertcat(*[value.get(n, fixed_inputs.get(n)) for n in plant.inputs])
     d = plant.pack("disturbances", disturbances)
-    rates = plant.rhs(x, u, d)
-    y = plant.output(x, u, d)
+    rates = plant.rhs(x, u, plant.p0, d)
+    y = plant.output(x, u, plant.p0, d)
     residual = [rates[plant.index("states", s)] for s in solved]
     residual += [y[plant.index("outputs", k)] - v for k, v in targets.items()]
     g = ca.Function("g", [unknowns], [ca.vertcat(*residual)])
@@ -150,32 +217,6 @@ def steady_state(
     found = {**fixed, **fixed_inputs, **dict(zip(solved + free, solution))}
     xs = plant.pack("states", {s: found[s] for s in plant.states})
     us = plant.pack("inputs", {n: found[n] for n in plant.inputs})
-    ys = np.asarray(plant.output(xs, us, d)).ravel()
+    ys = np.asarray(plant.output(xs, us, plant.p0, d)).ravel()
     return SteadyState(plant.unpack("states", xs), plant.unpack("inputs", us), plant.unpack("disturbances", d),
                        plant.unpack("outputs", ys))
-
-
-@dataclass(frozen=True)
-class Linearisation:
-    """``dx = A dx + B du + E dd``, ``dy = C dx + D du + F dd`` about an operating point."""
-
-    A: np.ndarray
-    B: np.ndarray
-    E: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    F: np.ndarray
-    point: SteadyState
-
-
-def linearise(plant: Plant, point: SteadyState) -> Linearisation:
-    """Jacobians of the plant's rhs and outputs at ``point`` (exact, by CasADi AD)."""
-    x = ca.SX.sym("x", len(plant.states))
-    u = ca.SX.sym("u", len(plant.inputs))
-    d = ca.SX.sym("d", len(plant.disturbances))
-    f, y = plant.rhs(x, u, d), plant.output(x, u, d)
-    jac = ca.Function(f"{plant.name}_jacobians", [x, u, d], [ca.jacobian(f, x), ca.jacobian(f, u), ca.jacobian(f, d),
-                                         ca.jacobian(y, x), ca.jacobian(y, u), ca.jacobian(y, d)])
-    args = (plant.pack("states", point.states), plant.pack("inputs", point.inputs),
-            plant.pack("disturbances", point.disturbances))
-    return Linearisation(*(np.array(m, dtype=float) for m in jac(*args)), point=point)

@@ -53,8 +53,10 @@ from hybriddesign.models.dcdc import ConverterParams
 from hybriddesign.models.engine import EngineParams
 from hybriddesign.models.generator import MachineParams
 from hybriddesign.models.rectifier import RectifierParams
+from hybriddesign.powertrain import linear
 from hybriddesign.powertrain import plant as plant_mod
-from hybriddesign.powertrain.plant import Linearisation, Plant, SteadyState
+from hybriddesign.powertrain.linear import Linearisation
+from hybriddesign.powertrain.plant import Plant, SteadyState
 
 RPM = 30.0 / math.pi
 LOAD = ("load_current", "load_conductance", "load_power")
@@ -82,7 +84,7 @@ ENGINE_MODELS: dict[str, tuple[tuple[str, ...], Callable, Callable, Callable]] =
 class Topology:
     """A power-train plant with its power-flow bookkeeping.
 
-    ``plant``: the ODE; ``flows``: CasADi Function ``(x, u, d) -> W`` of
+    ``plant``: the ODE; ``flows``: CasADi Function ``(x, u, p, d) -> W`` of
     the flows named in ``flow_names``; ``sources`` / ``sinks`` split them for the
     balance, the rest (``fuel_power``) is information; ``guess``: default states for
     the steady-state solver (near the nominal operating point).
@@ -99,7 +101,7 @@ class Topology:
                     disturbances: Mapping[str, float]) -> dict[str, float]:
         """Named power flows (W) at a state, from name mappings."""
         p = self.plant
-        args = (p.pack("states", states), p.pack("inputs", inputs), p.pack("disturbances", disturbances))
+        args = (p.pack("states", states), p.pack("inputs", inputs), p.p0, p.pack("disturbances", disturbances))
         return dict(zip(self.flow_names, np.asarray(self.flows(*args), dtype=float).ravel()))
 
     def balance(self, states: Mapping[str, float], inputs: Mapping[str, float],
@@ -132,7 +134,7 @@ class Topology:
 
     def linearise(self, point: SteadyState) -> Linearisation:
         """A, B, C, D (and E, F for the disturbances) of the full plant at ``point``."""
-        return plant_mod.linearise(self.plant, point)
+        return linear.linearise(self.plant, point)
 
 
 # --- argument checks ---------------------------------------------------------------
@@ -243,45 +245,90 @@ def _engine_model(engine_model: str) -> tuple[str, ...]:
 
 
 def _build(name: str, states: Sequence[str], inputs: Sequence[str], equations: Callable,
-           guess: Mapping[str, float]) -> Topology:
+           guess: Mapping[str, float], scales: Mapping[str, float], exposed: plant_mod.Exposed) -> Topology:
     """Assemble the plant and the flows Function.
 
-    ``equations(x, u, d)`` returns ``(rates, outputs, flows)`` as name mappings.
+    ``equations(x, u, d)`` returns ``(rates, outputs, flows)`` as name mappings; the
+    parameters in ``exposed`` are the symbols it closes over.
     """
     disturbances = list(LOAD)
     full = plant_mod.assemble(name, states, inputs, disturbances, lambda x, u, d: equations(x, u, d)[:2],
-                              defaults=dict.fromkeys(LOAD, 0.0))
+                              defaults=dict.fromkeys(LOAD, 0.0), parameters=exposed, scales=scales)
     x, u, d = ca.SX.sym("x", len(states)), ca.SX.sym("u", len(inputs)), ca.SX.sym("d", len(disturbances))
+    p = exposed.vector
     named = lambda names, vec: {n: vec[i] for i, n in enumerate(names)}  # noqa: E731
     _, _, flows = equations(named(states, x), named(inputs, u), named(disturbances, d))
     names = tuple(flows)
-    function = ca.Function(f"{name}_flows", [x, u, d], [ca.vertcat(*flows.values())], ["x", "u", "d"], ["flows"])
+    function = ca.Function(f"{name}_flows", [x, u, p, d], [ca.vertcat(*flows.values())], ["x", "u", "p", "d"],
+                           ["flows"])
     sinks = tuple(n for n in names if n not in SOURCES + INFO)
     sources = tuple(n for n in SOURCES if n in names)
     return Topology(full, function, names, sources, sinks, dict(guess))
 
 
-def battery_only(battery: BatteryParams, bus: BusParams) -> Topology:
+def _scales(states: Sequence[str], inputs: Sequence[str], bus_voltage: float, speed: float = 1.0,
+            current: float = 10.0, torque: float = 1.0, pressure: float = 1.0) -> dict[str, float]:
+    """Typical magnitudes (SI) of the topology's states and inputs, by name, for scaling optimisers."""
+    by_name = {"speed": speed, "throttle_actual": 1.0, "throttle_cmd": 1.0, "torque_lag": torque,
+               "manifold_pressure": pressure, "generator_current": current, "soc": 1.0, "v1": 1.0}
+    voltage = ("v_bus", "v_in", "v_dc", "v_converter_", "converter_ref_")
+    return {n: (bus_voltage if n.startswith(voltage) else by_name[n]) for n in [*states, *inputs]}
+
+
+def _engine_scales(p: EngineParams) -> dict[str, float]:
+    return {"speed": p.best_speed, "torque": float(engine.torque(p, 1.0, p.best_speed)),
+            "pressure": p.ambient_pressure}
+
+
+PARAMETERS_DOC = """``parameters`` names scalar fields to expose as the plant's ``p`` (``"engine.inertia"``,
+    ``"bus.capacitance"``; roles as the argument names), for fits and parametric MPC."""
+
+
+def _components(topology: str, parts: Mapping[str, tuple[Any, type]],
+                parameters: Sequence[str]) -> tuple[dict[str, Any], plant_mod.Exposed]:
+    """Check each component's kind, then expose the named parameter fields as symbols."""
+    for name, (value, cls) in parts.items():
+        _require(topology, name, value, cls)
+    return plant_mod.expose({name: value for name, (value, _) in parts.items()}, parameters)
+
+
+def battery_only(battery: BatteryParams, bus: BusParams, parameters: Sequence[str] = ()) -> Topology:
     """Battery-only power train: Thevenin pack on the bus capacitor, load on the bus.
 
-    States ``soc, v1, v_bus``; no inputs; disturbances ``load_current``,
-    ``load_conductance``. Outputs ``bus_voltage``, ``battery_current``, ``soc``,
-    ``load_current``. The pack connects without a diode (it is the only source).
+    States ``soc, v1, v_bus``; no inputs; disturbances the load. Outputs ``bus_voltage``,
+    ``battery_current``, ``soc``, ``load_current``. The pack connects without a diode
+    (it is the only source). ``parameters``: see :data:`PARAMETERS_DOC`.
     """
-    _require("battery_only", "battery", battery, BatteryParams)
-    _require("battery_only", "bus", bus, BusParams)
+    c, exposed = _components("battery_only", {"battery": (battery, BatteryParams), "bus": (bus, BusParams)},
+                             parameters)
 
     def equations(x, u, d):
         v = x["v_bus"]
-        i_b, rates, flows = _battery(battery, x["soc"], x["v1"], v, None)
+        i_b, rates, flows = _battery(c["battery"], x["soc"], x["v1"], v, None)
         i_load = _load(d, v)
-        rates["v_bus"], flows["bus_capacitor"] = _capacitor(bus.total_capacitance, v, [i_b], i_load)
+        rates["v_bus"], flows["bus_capacitor"] = _capacitor(c["bus"].total_capacitance, v, [i_b], i_load)
         flows["load"] = v * i_load
         outputs = {"bus_voltage": v, "battery_current": i_b, "soc": x["soc"], "load_current": i_load}
         return rates, outputs, flows
 
+    states = ["soc", "v1", "v_bus"]
     guess = {"soc": 0.5, "v1": 0.0, "v_bus": float(bat.ocv(battery, 0.5))}
-    return _build("battery_only", ["soc", "v1", "v_bus"], [], equations, guess)
+    return _build("battery_only", states, [], equations, guess, _scales(states, [], bus.nominal_voltage), exposed)
+
+
+def _engine_generator(c: Mapping[str, Any], engine_model: str, x: Mapping[str, Any], throttle_cmd: Any,
+                      v_node: Any, blocking: tuple[float, float]) -> tuple[dict, dict, dict]:
+    """The engine-generator-bridge branch feeding a node at ``v_node``: rates, flows and outputs.
+
+    The generator rotor inertia adds to the engine's; its torque loads the shaft.
+    """
+    gen = c["generator"]
+    di, torque, flows = _generator(gen, c["rectifier"], x["speed"], x["generator_current"], v_node, *blocking)
+    rates, eflows, outputs = _engine(c["engine"], engine_model, x, throttle_cmd, torque, gen.inertia)
+    rates["generator_current"] = di
+    flows.update(eflows)
+    outputs["generator_current"] = x["generator_current"]
+    return rates, flows, outputs
 
 
 def passive(
@@ -293,46 +340,44 @@ def passive(
     engine_model: str = "single_map",
     blocking_resistance: float = 1000.0,
     blocking_width: float = 1e-3,
+    parameters: Sequence[str] = (),
 ) -> Topology:
     """Passive load sharing (fig. 3.49, 5.1): engine-generator-bridge and battery on one bus.
 
     States: the engine's (``speed, throttle_actual, torque_lag`` for the single map,
     eq. 3.37-3.39; ``speed, manifold_pressure, throttle_actual`` for
     ``engine_model="mvem"``, eq. 3.36), ``generator_current`` (DC-equivalent, see
-    :func:`_generator`; the generator rotor inertia adds to the engine's), ``v_bus``,
-    ``soc``, ``v1``. Input ``throttle_cmd``; disturbances the load. Outputs
-    ``bus_voltage, speed_rpm, generator_current, battery_current, soc,
-    fuel_mass_flow, throttle, load_current``.
+    :func:`_generator`), ``v_bus``, ``soc``, ``v1``. Input ``throttle_cmd``;
+    disturbances the load. Outputs ``bus_voltage, speed_rpm, generator_current,
+    battery_current, soc, fuel_mass_flow, throttle, load_current``.
 
     ``blocking_resistance`` (ohm) and ``blocking_width`` (A) are modelling choices for
     the bridge's reverse blocking (leakage ``(v - E) / R_off`` when blocked; the stiff
-    pole ``-R_off / L`` exists only then).
+    pole ``-R_off / L`` exists only then). ``parameters``: see :data:`PARAMETERS_DOC`.
     """
-    for name, value, cls in (("engine", engine, EngineParams), ("generator", generator, MachineParams),
-                             ("rectifier", rectifier, RectifierParams), ("battery", battery, BatteryParams),
-                             ("bus", bus, BusParams)):
-        _require("passive", name, value, cls)
+    c, exposed = _components("passive", {
+        "engine": (engine, EngineParams), "generator": (generator, MachineParams),
+        "rectifier": (rectifier, RectifierParams), "battery": (battery, BatteryParams), "bus": (bus, BusParams)},
+        parameters)
     engine_states = _engine_model(engine_model)
-    eng, gen, rect = engine, generator, rectifier  # the arguments shadow the model modules
 
     def equations(x, u, d):
         v = x["v_bus"]
-        di, torque, flows = _generator(gen, rect, x["speed"], x["generator_current"], v,
-                                       blocking_resistance, blocking_width)
-        rates, eflows, outputs = _engine(eng, engine_model, x, u["throttle_cmd"], torque, gen.inertia)
-        i_b, brates, bflows = _battery(battery, x["soc"], x["v1"], v, bus)
+        rates, flows, outputs = _engine_generator(c, engine_model, x, u["throttle_cmd"], v,
+                                                  (blocking_resistance, blocking_width))
+        i_b, brates, bflows = _battery(c["battery"], x["soc"], x["v1"], v, c["bus"])
         i_load = _load(d, v)
-        dv, stored = _capacitor(bus.total_capacitance, v, [x["generator_current"], i_b], i_load)
-        rates.update(brates, generator_current=di, v_bus=dv)
-        flows.update(eflows, **bflows, bus_capacitor=stored, load=v * i_load)
-        outputs.update(bus_voltage=v, generator_current=x["generator_current"], battery_current=i_b,
-                       soc=x["soc"], load_current=i_load)
+        dv, stored = _capacitor(c["bus"].total_capacitance, v, [x["generator_current"], i_b], i_load)
+        rates.update(brates, v_bus=dv)
+        flows.update(bflows, bus_capacitor=stored, load=v * i_load)
+        outputs.update(bus_voltage=v, battery_current=i_b, soc=x["soc"], load_current=i_load)
         return rates, outputs, flows
 
     states = [*engine_states, "generator_current", "v_bus", "soc", "v1"]
-    guess = {**_engine_guess(eng, engine_model), "generator_current": 10.0, "v_bus": bus.nominal_voltage,
+    guess = {**_engine_guess(engine, engine_model), "generator_current": 10.0, "v_bus": bus.nominal_voltage,
              "soc": 0.5, "v1": 0.0}
-    return _build(f"passive_{engine_model}", states, ["throttle_cmd"], equations, guess)
+    scales = _scales(states, ["throttle_cmd"], bus.nominal_voltage, **_engine_scales(engine))
+    return _build(f"passive_{engine_model}", states, ["throttle_cmd"], equations, guess, scales, exposed)
 
 
 def semi_active(
@@ -347,6 +392,7 @@ def semi_active(
     engine_model: str = "single_map",
     blocking_resistance: float = 1000.0,
     blocking_width: float = 1e-3,
+    parameters: Sequence[str] = (),
 ) -> Topology:
     """Semi-active load sharing (fig. 3.50, 5.2): rectifier capacitor, N buck converters, DC bus.
 
@@ -362,33 +408,32 @@ def semi_active(
     converter_current_1..N, converter_input_current, battery_current, soc,
     fuel_mass_flow, throttle, load_current``. Other arguments as in :func:`passive`.
     """
-    for name, value, cls in (("engine", engine, EngineParams), ("generator", generator, MachineParams),
-                             ("rectifier", rectifier, RectifierParams), ("converter", converter, ConverterParams),
-                             ("battery", battery, BatteryParams), ("bus_in", bus_in, BusParams),
-                             ("bus_dc", bus_dc, BusParams)):
-        _require("semi_active", name, value, cls)
+    c, exposed = _components("semi_active", {
+        "engine": (engine, EngineParams), "generator": (generator, MachineParams),
+        "rectifier": (rectifier, RectifierParams), "converter": (converter, ConverterParams),
+        "battery": (battery, BatteryParams), "bus_in": (bus_in, BusParams), "bus_dc": (bus_dc, BusParams)},
+        parameters)
     _check_count("semi_active", n_converters)
     engine_states = _engine_model(engine_model)
-    eng, gen, rect, conv = engine, generator, rectifier, converter
-    ks = range(1, n_converters + 1)
 
     def equations(x, u, d):
         v_in = x["v_in"]
-        di, torque, flows = _generator(gen, rect, x["speed"], x["generator_current"], v_in,
-                                       blocking_resistance, blocking_width)
-        rates, eflows, outputs = _engine(eng, engine_model, x, u["throttle_cmd"], torque, gen.inertia)
-        drates, dflows, doutputs, i_in = _dc_side(conv, battery, bus_dc, n_converters, x, u, d, v_in)
-        dv_in, stored_in = _capacitor(bus_in.total_capacitance, v_in, [x["generator_current"]], i_in)
-        rates.update(drates, generator_current=di, v_in=dv_in)
-        flows.update(eflows, input_capacitor=stored_in, **dflows)
-        outputs.update(doutputs, input_voltage=v_in, generator_current=x["generator_current"])
+        rates, flows, outputs = _engine_generator(c, engine_model, x, u["throttle_cmd"], v_in,
+                                                  (blocking_resistance, blocking_width))
+        drates, dflows, doutputs, i_in = _dc_side(c["converter"], c["battery"], c["bus_dc"], n_converters,
+                                                  x, u, d, v_in)
+        dv_in, stored_in = _capacitor(c["bus_in"].total_capacitance, v_in, [x["generator_current"]], i_in)
+        rates.update(drates, v_in=dv_in)
+        flows.update(input_capacitor=stored_in, **dflows)
+        outputs.update(doutputs, input_voltage=v_in)
         return rates, outputs, flows
 
     states = [*engine_states, "generator_current", "v_in", *_dc_side_states(n_converters)]
-    inputs = ["throttle_cmd", *[f"converter_ref_{k}" for k in ks]]
-    guess = {**_engine_guess(eng, engine_model), "generator_current": 5.0, "v_in": bus_in.nominal_voltage,
+    inputs = ["throttle_cmd", *[f"converter_ref_{k}" for k in range(1, n_converters + 1)]]
+    guess = {**_engine_guess(engine, engine_model), "generator_current": 5.0, "v_in": bus_in.nominal_voltage,
              **_dc_side_guess(bus_dc, n_converters)}
-    return _build(f"semi_active_{n_converters}_{engine_model}", states, inputs, equations, guess)
+    scales = _scales(states, inputs, bus_dc.nominal_voltage, **_engine_scales(engine))
+    return _build(f"semi_active_{n_converters}_{engine_model}", states, inputs, equations, guess, scales, exposed)
 
 
 def semi_active_bus(
@@ -397,6 +442,7 @@ def semi_active_bus(
     bus_dc: BusParams,
     n_converters: int = 4,
     input_voltage: float = 48.0,
+    parameters: Sequence[str] = (),
 ) -> Topology:
     """The DC-bus side of :func:`semi_active` with the converters fed from a stiff source.
 
@@ -405,23 +451,26 @@ def semi_active_bus(
     (fig. 5.10). States ``v_converter_1..N, v_dc, soc, v1``; inputs
     ``converter_ref_1..N`` (V); outputs ``bus_voltage, converter_current_1..N,
     converter_input_current, battery_current, soc, load_current``. The source's power
-    ``input_source`` (W) joins the sources of the power balance.
+    ``input_source`` (W) joins the sources of the power balance. ``parameters``: see
+    :data:`PARAMETERS_DOC`.
     """
-    for name, value, cls in (("converter", converter, ConverterParams), ("battery", battery, BatteryParams),
-                             ("bus_dc", bus_dc, BusParams)):
-        _require("semi_active_bus", name, value, cls)
+    c, exposed = _components("semi_active_bus", {
+        "converter": (converter, ConverterParams), "battery": (battery, BatteryParams),
+        "bus_dc": (bus_dc, BusParams)}, parameters)
     _check_count("semi_active_bus", n_converters)
     if not input_voltage > 0:
         raise ValueError(f"semi_active_bus: input_voltage = {input_voltage!r} V: expected > 0")
 
     def equations(x, u, d):
-        rates, flows, outputs, i_in = _dc_side(converter, battery, bus_dc, n_converters, x, u, d, input_voltage)
+        rates, flows, outputs, i_in = _dc_side(c["converter"], c["battery"], c["bus_dc"], n_converters, x, u, d,
+                                               input_voltage)
         flows["input_source"] = input_voltage * i_in
         return rates, outputs, flows
 
+    states = _dc_side_states(n_converters)
     inputs = [f"converter_ref_{k}" for k in range(1, n_converters + 1)]
-    return _build(f"semi_active_bus_{n_converters}", _dc_side_states(n_converters), inputs, equations,
-                  _dc_side_guess(bus_dc, n_converters))
+    return _build(f"semi_active_bus_{n_converters}", states, inputs, equations, _dc_side_guess(bus_dc, n_converters),
+                  _scales(states, inputs, bus_dc.nominal_voltage), exposed)
 
 
 def _dc_side(conv: ConverterParams, battery: BatteryParams, bus_dc: BusParams, n_converters: int,

@@ -6,12 +6,18 @@ One simulation step of length ``step`` [s], from ``t_n`` to ``t_n + step``:
 2. measure the plant outputs with the inputs held from the last step,
 3. every controller whose period divides ``t_n`` updates its state and its inputs
    (zero-order hold until its next sample; multi-rate control),
-4. integrate the plant over the step with inputs and disturbances held.
+4. integrate the plant over the step with inputs, parameters and disturbances held.
 
-Steps 2-4 are one CasADi Function of ``(carry, profile sample)``, rolled out with
-``mapaccum`` in chunks of :data:`CHUNK_STEPS` steps (one compiled loop per chunk;
-the run stops after a chunk with an event), optionally JIT-compiled with the
-machine's C compiler. The integrator of step 4 is one of
+Steps 2-4 for the traced laws (:class:`~hybriddesign.control.laws.TracedLaw`) are one
+CasADi Function of ``(carry, profile sample)``, rolled out with ``mapaccum`` in
+chunks of :data:`CHUNK_STEPS` steps (one compiled loop per chunk; the run stops after
+a chunk with an event), optionally JIT-compiled with the machine's C compiler. Host
+laws (:class:`~hybriddesign.control.laws.HostLaw`) run in **host mode**: a Python
+loop calls them at their samples and rolls the compiled loop out between them, their
+outputs entering it as held channels; the result is the same record, plus each host
+law's diagnostics (wall time, status, iterations per call).
+
+The integrator of step 4 (:mod:`hybriddesign.powertrain.discretise`) is one of
 
 - ``"radau2"``: 2-stage Radau IIA (order 3, L-stable), ``substeps`` fixed steps
   per simulation step;
@@ -58,28 +64,19 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
 import pandas as pd
 
+from hybriddesign.control.laws import Controller, HostLaw, TracedLaw
+from hybriddesign.powertrain import discretise
 from hybriddesign.powertrain.plant import Plant
-from hybriddesign.sim.controllers import Controller
 from hybriddesign.sim.profiles import Profile, sample
+from hybriddesign.sim.rollout import Event, HostSampler, roll_out
 
-METHODS = ("radau2", "backward_euler", "cvodes", "idas")
-CHUNK_STEPS = 2000  # steps per mapaccum call: events stop the run within one chunk
-_RADAU_A = np.array([[5 / 12, -1 / 12], [3 / 4, 1 / 4]])  # Radau IIA, c = (1/3, 1); b = last row
-
-
-@dataclass(frozen=True)
-class Event:
-    """Why a run stopped: ``kind`` is "non_finite", "out_of_range", "step_residual" or "solver"."""
-
-    time: float
-    kind: str
-    message: str
+METHODS = (*discretise.IMPLICIT, "cvodes", "idas")
 
 
 @dataclass
@@ -89,12 +86,15 @@ class SimResult:
     ``frame``: DataFrame indexed by ``time_s`` with one column per state, input,
     disturbance and output (a name used twice gets its kind appended to the later
     one: ``level_output``). ``events``: empty for a complete run. ``settings``:
-    integrator, step, JIT status, build and run wall times [s].
+    integrator, step, JIT status, build and run wall times [s]. ``diagnostics``: per
+    host law, a DataFrame indexed by ``time_s`` of its calls (``call_s`` wall time and
+    what the law reported: status, iterations, ...).
     """
 
     frame: pd.DataFrame
     events: list[Event] = field(default_factory=list)
     settings: dict = field(default_factory=dict)
+    diagnostics: dict[str, pd.DataFrame] = field(default_factory=dict)
 
     @property
     def completed(self) -> bool:
@@ -103,109 +103,89 @@ class SimResult:
 
 @dataclass(frozen=True)
 class _Layout:
-    """Where each signal lives: controller-written inputs, profile channels, controller states."""
+    """Where each signal lives: traced-written inputs, profile and host channels, traced-law states."""
 
     written: tuple[str, ...]
     channels: tuple[str, ...]
     state_slices: tuple[slice, ...]
     ratios: tuple[int, ...]
+    host_ratios: tuple[int, ...]
 
 
-def _layout(plant: Plant, controllers: Sequence[Controller], step: float) -> _Layout:
+def _ratio(law: Controller, step: float) -> int:
+    ratio = round(law.period / step)
+    if ratio < 1 or abs(ratio * step - law.period) > 1e-9 * law.period:
+        raise ValueError(f"controller {law.name}: period {law.period!r} s is not a whole multiple "
+                         f"of the step {step!r} s")
+    return ratio
+
+
+def _layout(plant: Plant, traced: Sequence[TracedLaw], hosts: Sequence[HostLaw], step: float) -> _Layout:
     written: list[str] = []
-    for c in controllers:
+    for c in [*traced, *hosts]:
         for name in c.writes:
             plant.index("inputs", name)
             if name in written:
                 raise ValueError(f"input {name!r} is written by more than one controller")
             written.append(name)
-    extra = sorted({r for c in controllers for r in c.reads if r not in plant.outputs})
-    open_loop = [n for n in plant.inputs if n not in written]
+    traced_written = [n for n in written if any(n in c.writes for c in traced)]
+    measured = set(plant.outputs) | set(plant.states)
+    extra = sorted({r for c in [*traced, *hosts] for r in c.reads if r not in measured})
+    open_loop = [n for n in plant.inputs if n not in traced_written]
     channels = tuple(plant.disturbances) + tuple(open_loop) + tuple(n for n in extra if n not in open_loop)
-    ratios, slices, start = [], [], 0
-    for c in controllers:
-        ratio = round(c.period / step)
-        if ratio < 1 or abs(ratio * step - c.period) > 1e-9 * c.period:
-            raise ValueError(f"controller {c.name}: period {c.period!r} s is not a whole multiple "
-                             f"of the step {step!r} s")
-        ratios.append(ratio)
+    slices, start = [], 0
+    for c in traced:
         slices.append(slice(start, start + c.state_size))
         start += c.state_size
-    return _Layout(tuple(written), channels, tuple(slices), tuple(ratios))
-
-
-def _implicit_residual(plant: Plant, method: str, h: float, sym):
-    """``(R(Z, p), n_unknowns, next_state(Z))`` of one implicit step; ``p = [x; u; d]``."""
-    nx, nu = len(plant.states), len(plant.inputs)
-    stages = 1 if method == "backward_euler" else 2
-    a = np.array([[1.0]]) if stages == 1 else _RADAU_A
-    Z = sym.sym("Z", nx * stages)
-    p = sym.sym("p", nx + nu + len(plant.disturbances))
-    x, u, d = p[:nx], p[nx:nx + nu], p[nx + nu:]
-    zs = [Z[i * nx:(i + 1) * nx] for i in range(stages)]
-    fs = [plant.rhs(z, u, d) for z in zs]
-    res = [zs[i] - x - h * sum(a[i, j] * fs[j] for j in range(stages)) for i in range(stages)]
-    return ca.Function("residual", [Z, p], [ca.vertcat(*res)]), stages
+    return _Layout(tuple(traced_written), channels, tuple(slices), tuple(_ratio(c, step) for c in traced),
+                   tuple(_ratio(c, step) for c in hosts))
 
 
 def _step_integrator(plant: Plant, method: str, h: float, newton_iterations: int | None,
                      rtol: float, sym):
-    """A Function ``(x, u, d, dx) -> (x_next, residual)`` over one sub-step ``h``.
+    """A Function ``(x, u, p, d, dx) -> (x_next, residual)`` over one sub-step ``h``.
 
-    ``dx`` is the previous sub-step's increment: the Newton iteration starts from the
-    linear extrapolation ``x + c_i dx`` at each stage time ``c_i h``, which halves the
-    iterations needed on smooth stretches (the residual check catches the rest).
+    ``dx`` is the previous sub-step's increment (the Newton start, see
+    :func:`discretise.newton_step`); SUNDIALS steps report a zero residual.
     """
-    nx = len(plant.states)
-    x, u, d = sym.sym("x", nx), sym.sym("u", len(plant.inputs)), sym.sym("d", len(plant.disturbances))
-    dx = sym.sym("dx", nx)
     if method in ("cvodes", "idas"):
-        xs, ps = ca.SX.sym("x", nx), ca.SX.sym("p", u.numel() + d.numel())
-        dae = {"x": xs, "p": ps, "ode": plant.rhs(xs, ps[:u.numel()], ps[u.numel():])}
+        nx, nu, npar = len(plant.states), len(plant.inputs), len(plant.parameters)
+        xs, ps = ca.SX.sym("x", nx), ca.SX.sym("p", nu + npar + len(plant.disturbances))
+        dae = {"x": xs, "p": ps, "ode": plant.rhs(xs, ps[:nu], ps[nu:nu + npar], ps[nu + npar:])}
         # A direct sparse linear solver: the default iterative one stalls on stiff buses.
         options = {"reltol": rtol, "abstol": rtol * 1e-2, "linear_solver": "csparse"}
         solver = ca.integrator("plant_step", method, dae, 0.0, h, options)
-        x_next = solver(x0=x, p=ca.vertcat(u, d))["xf"]
-        return ca.Function("integrate", [x, u, d, dx], [x_next, ca.DM(0.0)])
-    residual, stages = _implicit_residual(plant, method, h, sym)
-    p = ca.vertcat(x, u, d)
-    nodes = (1.0,) if stages == 1 else (1 / 3, 1.0)
-    guess = ca.vertcat(*[x + c * dx for c in nodes])
+        x, u, p, d, dx = (sym.sym(n, k) for n, k in (("x", nx), ("u", nu), ("p", npar),
+                                                      ("d", len(plant.disturbances)), ("dx", nx)))
+        x_next = solver(x0=x, p=ca.vertcat(u, p, d))["xf"]
+        return ca.Function("integrate", [x, u, p, d, dx], [x_next, ca.DM(0.0)])
     if newton_iterations is None:
-        solver = ca.rootfinder("newton_step", "newton", residual,
-                               {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
-        Z = solver(guess, p)
-    else:
-        z = sym.sym("z", residual.size1_in(0))
-        jac = ca.Function("residual_jac", [z, p], [residual(z, p), ca.jacobian(residual(z, p), z)])
-        Z = guess
-        for _ in range(newton_iterations):
-            r, J = jac(Z, p)
-            Z = Z - ca.solve(J, r)
-    scale = 1.0 + ca.norm_inf(x)
-    return ca.Function("integrate", [x, u, d, dx], [Z[-nx:], ca.norm_inf(residual(Z, p)) / scale])
+        return discretise.rootfinder_step(plant, method, h, sym)
+    return discretise.newton_step(plant, method, h, newton_iterations, sym)
 
 
 def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
     """One simulation step as a Function ``(carry, w) -> (carry_next, log)``, and ``measure``.
 
-    ``carry = [x; written inputs; controller states; last sub-step increment]``,
+    ``carry = [x; written inputs; controller states; last sub-step increment; p]``,
     ``w = [channels; update flags]``,
     ``log = [x; u; y; max step residual]`` at the start of the step; ``measure(carry, w)``
     is the log row with the held inputs and no controller sample (the record's last row).
     """
-    nx, nw = len(plant.states), len(layout.written)
+    nx, nw, npar = len(plant.states), len(layout.written), len(plant.parameters)
     ns = sum(c.state_size for c in controllers)
-    carry = sym.sym("carry", nx + nw + ns + nx)
+    carry = sym.sym("carry", nx + nw + ns + nx + npar)
     w = sym.sym("w", len(layout.channels) + len(controllers))
-    x, held, cs, dx = carry[:nx], carry[nx:nx + nw], carry[nx + nw:nx + nw + ns], carry[nx + nw + ns:]
+    x, held, cs = carry[:nx], carry[nx:nx + nw], carry[nx + nw:nx + nw + ns]
+    dx, p = carry[nx + nw + ns:nx + nw + ns + nx], carry[nx + nw + ns + nx:]
     channel = {n: w[i] for i, n in enumerate(layout.channels)}
     flags = w[len(layout.channels):]
     value = {n: held[i] for i, n in enumerate(layout.written)}
     inputs = lambda: ca.vertcat(*[value[n] if n in value else channel[n] for n in plant.inputs])  # noqa: E731
     d = ca.vertcat(*[channel[n] for n in plant.disturbances])
-    y = plant.output(x, inputs(), d)
-    measured = {**channel, **{n: y[i] for i, n in enumerate(plant.outputs)}}
+    y = plant.output(x, inputs(), p, d)
+    measured = {**channel, **{n: x[i] for i, n in enumerate(plant.states)},
+                **{n: y[i] for i, n in enumerate(plant.outputs)}}
     new_states = []
     for k, c in enumerate(controllers):
         state = cs[layout.state_slices[k]]
@@ -218,10 +198,10 @@ def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
     x_next, worst = x, ca.DM(0.0)
     for _ in range(substeps):
         x_prev = x_next
-        x_next, res = integrate(x_prev, u, d, dx)
+        x_next, res = integrate(x_prev, u, p, d, dx)
         dx, worst = x_next - x_prev, ca.fmax(worst, res)
-    carry_next = ca.vertcat(x_next, *[value[n] for n in layout.written], *new_states, dx)
-    log = ca.vertcat(x, u, plant.output(x, u, d), worst)
+    carry_next = ca.vertcat(x_next, *[value[n] for n in layout.written], *new_states, dx, p)
+    log = ca.vertcat(x, u, plant.output(x, u, p, d), worst)
     outputs = [carry_next, log]
     if sym is ca.SX:  # merge the subexpressions shared by outputs, Newton iterations, Jacobians
         outputs = ca.cse(outputs)
@@ -296,16 +276,17 @@ def simulate(
     jit: bool = False,
     rtol: float = 1e-8,
     residual_limit: float = 1e-6,
+    parameters: Mapping[str, float] | None = None,
 ) -> SimResult:
     """Simulate ``plant`` from ``x0`` under ``controllers`` and ``profile`` until ``t_end`` [s].
 
     Parameters
     ----------
     plant, x0 : the plant and its initial states (by name).
-    controllers : discrete laws; every plant input not written by one comes from ``profile``.
+    controllers : traced and host laws (:mod:`hybriddesign.control.laws`); every plant
+        input not written by one comes from ``profile``.
     profile : channels for every disturbance (those with a plant default may be left out),
-        open-loop input and set-point name read
-        by a controller (see :mod:`hybriddesign.sim.profiles`).
+        open-loop input and set-point name read by a controller (:mod:`hybriddesign.sim.profiles`).
     step : simulation step [s], default the shortest controller period (or ``t_end / 1000``);
         every controller period must be a whole multiple of it.
     method, substeps, newton_iterations, rtol : the integrator (module doc); ``rtol`` is
@@ -315,16 +296,9 @@ def simulate(
     jit : compile the closed-loop step with the system C compiler (falls back to the
         CasADi virtual machine, with a note in ``settings``, if compilation fails).
     residual_limit : largest accepted implicit-step residual, relative to ``1 + |x|_inf``.
+    parameters : values of the plant's exposed parameters (default its nominal ``p0``).
     """
-    if method not in METHODS:
-        raise ValueError(f"simulate: method = {method!r}, expected one of {METHODS}")
-    if not (t_end > 0 and math.isfinite(t_end)):
-        raise ValueError(f"simulate: t_end = {t_end!r} s, expected a finite number > 0")
-    if not (isinstance(substeps, int) and substeps >= 1):
-        raise ValueError(f"simulate: substeps = {substeps!r}, expected an integer >= 1")
-    step = float(step) if step is not None else min([c.period for c in controllers] or [t_end / 1000])
-    if not (step > 0 and math.isfinite(step)):
-        raise ValueError(f"simulate: step = {step!r} s, expected a finite number > 0")
+    step = _check_arguments(plant, controllers, t_end, step, method, substeps)
     limits = dict(limits or {})
     columns = _columns(plant)
     unknown = [n for n in limits if n not in columns]
@@ -335,23 +309,30 @@ def simulate(
         notes.append(f"jit needs a fixed-step method with newton_iterations set; ran {method} in the virtual machine")
         jit = False
     built = time.perf_counter()
-    layout = _layout(plant, controllers, step)
+    traced = [c for c in controllers if isinstance(c, TracedLaw)]
+    hosts = [c for c in controllers if isinstance(c, HostLaw)]
+    layout = _layout(plant, traced, hosts, step)
     codegen = method not in ("cvodes", "idas") and newton_iterations is not None
     sym = ca.SX if codegen else ca.MX
     integrate = _step_integrator(plant, method, step / substeps, newton_iterations, rtol, sym)
-    step_fn, measure = _closed_loop_step(plant, controllers, layout, integrate, substeps, sym)
+    step_fn, measure = _closed_loop_step(plant, traced, layout, integrate, substeps, sym)
     step_fn = _compile(step_fn, jit, notes)
     n_steps = max(1, int(round(t_end / step)))
     t = np.arange(n_steps + 1) * step
-    channels = sample({**plant.defaults, **profile}, layout.channels, t)
+    u0 = dict(u0 or {})
+    host_values = {n: float(u0.get(n, 0.0)) for c in hosts for n in c.writes}
+    channels = sample({**plant.defaults, **profile, **host_values}, layout.channels, t)
     flags = np.array([np.arange(n_steps + 1) % r == 0 for r in layout.ratios], dtype=float)
-    flags = flags.reshape(len(controllers), n_steps + 1)
-    carry0 = _initial_carry(plant, x0, controllers, layout, channels[:, 0], u0)
+    flags = flags.reshape(len(traced), n_steps + 1)
+    p = plant.pack("parameters", parameters or {})
+    carry0 = _initial_carry(plant, x0, traced, layout, channels[:, 0], u0, p)
     built = time.perf_counter() - built
 
     started = time.perf_counter()
     w = np.vstack([channels, flags])
-    logs, carry, events = _roll_out(step_fn, carry0, w, n_steps, t, _health_check(plant, limits, residual_limit))
+    sampler = HostSampler(plant, hosts, layout.channels, layout.host_ratios, measure, t) if hosts else None
+    logs, carry, events = roll_out(step_fn, carry0, w, n_steps, t, _health_check(plant, limits, residual_limit),
+                                    sampler)
     logs = np.hstack([logs, np.asarray(measure(carry, w[:, logs.shape[1]]))])
     run = time.perf_counter() - started
 
@@ -366,7 +347,21 @@ def simulate(
         events = [found[1]]  # earlier than any solver failure, which ends the record
     settings = dict(method=method, step_s=step, substeps=substeps, newton_iterations=newton_iterations,
                     jit=jit and not notes, build_s=built, run_s=run, notes=notes)
-    return SimResult(frame, events, settings)
+    return SimResult(frame, events, settings, sampler.frames() if sampler else {})
+
+
+def _check_arguments(plant, controllers, t_end, step, method, substeps) -> float:
+    """The simulation step [s], after checking the scalar arguments."""
+    if method not in METHODS:
+        raise ValueError(f"simulate: method = {method!r}, expected one of {METHODS}")
+    if not (t_end > 0 and math.isfinite(t_end)):
+        raise ValueError(f"simulate: t_end = {t_end!r} s, expected a finite number > 0")
+    if not (isinstance(substeps, int) and substeps >= 1):
+        raise ValueError(f"simulate: substeps = {substeps!r}, expected an integer >= 1")
+    step = float(step) if step is not None else min([c.period for c in controllers] or [t_end / 1000])
+    if not (step > 0 and math.isfinite(step)):
+        raise ValueError(f"simulate: step = {step!r} s, expected a finite number > 0")
+    return step
 
 
 def _health_check(plant: Plant, limits: Mapping[str, tuple[float, float]], residual_limit: float):
@@ -381,71 +376,18 @@ def _health_check(plant: Plant, limits: Mapping[str, tuple[float, float]], resid
     return healthy
 
 
-def _initial_carry(plant, x0, controllers, layout, channels0, u0) -> np.ndarray:
-    """``[x0; held inputs; controller states; 0 increment]``, each controller started from its first sample."""
+def _initial_carry(plant, x0, controllers, layout, channels0, u0, p) -> np.ndarray:
+    """``[x0; held inputs; controller states; 0 increment; p]``, each law started from its first sample."""
     x = plant.pack("states", x0)
-    u0 = dict(u0 or {})
-    unknown = [n for n in u0 if n not in layout.written]
+    known = set(layout.written) | {n for n in plant.inputs if n in layout.channels}
+    unknown = [n for n in u0 if n not in known or n not in plant.inputs]
     if unknown:
         raise KeyError(f"simulate: u0 names {unknown}, which no controller writes (written: {list(layout.written)})")
     held = np.array([float(u0.get(n, 0.0)) for n in layout.written])
     channel = dict(zip(layout.channels, channels0))
     u = np.array([u0.get(n, 0.0) if n in layout.written else channel[n] for n in plant.inputs], dtype=float)
     d = np.array([channel[n] for n in plant.disturbances])
-    y = dict(zip(plant.outputs, np.asarray(plant.output(x, u, d)).ravel()))
-    signals = {**channel, **y}
+    y = dict(zip(plant.outputs, np.asarray(plant.output(x, u, p, d)).ravel()))
+    signals = {**channel, **dict(zip(plant.states, x)), **y}
     states = [np.asarray(c.initial([signals[r] for r in c.reads]), dtype=float).ravel() for c in controllers]
-    return np.concatenate([x, held, *states, np.zeros(x.size)])
-
-
-def _roll_out(step_fn: ca.Function, carry0: np.ndarray, w: np.ndarray, n_steps: int, t: np.ndarray,
-              healthy: Callable[[np.ndarray], bool]):
-    """The steps in ``mapaccum`` chunks of :data:`CHUNK_STEPS`, stopping after a chunk that is not
-    ``healthy``; on a solver exception, that chunk step by step up to the failure.
-
-    Returns ``(logs, carry, events)``: one log column per step done and the carry after the last.
-    """
-    size = min(CHUNK_STEPS, n_steps)
-    carry_sym = ca.MX.sym("carry", carry0.size)
-    w_sym = ca.MX.sym("w", w.shape[0], size)
-    carries, log_sym = step_fn.mapaccum("closed_loop", size)(carry_sym, w_sym)
-    chunk = ca.Function("chunk", [carry_sym, w_sym], [carries[:, -1], log_sym])
-    # Call through a buffer: arguments and results in numpy memory, no DM conversions.
-    # CasADi is column-major, so a C-order (steps, rows) array is the (rows, steps) matrix.
-    buffer, trigger = chunk.buffer()
-    start, w_chunk, carry = carry0.copy(), np.empty((size, w.shape[0])), np.empty(carry0.size)
-    log = np.empty((size, step_fn.size1_out(1)))
-    for i, array in enumerate((start, w_chunk)):
-        buffer.set_arg(i, memoryview(array))
-    for i, array in enumerate((carry, log)):
-        buffer.set_res(i, memoryview(array))
-    logs = []
-    for first in range(0, n_steps, size):
-        done = min(size, n_steps - first)
-        w_chunk[:done] = w[:, first:first + done].T
-        w_chunk[done:] = w[:, n_steps - 1]  # padding after the end, discarded
-        try:
-            trigger()
-        except RuntimeError:
-            return _step_by_step(step_fn, start.copy(), w, first, first + done, t, logs)
-        if done < size:  # the carry after the last real step
-            carry[:] = np.asarray(step_fn.mapaccum("rest", done)(start, w[:, first:first + done])[0])[:, -1]
-        start[:] = carry
-        logs.append(log[:done].T.copy())
-        if not healthy(logs[-1]):
-            break
-    return np.hstack(logs), start, []
-
-
-def _step_by_step(step_fn, carry, w, first, last, t, logs):
-    """Steps ``first`` to ``last`` one call each, to find the one whose integrator fails."""
-    for n in range(first, last):
-        try:
-            nxt, log = step_fn(carry, w[:, n])
-        except RuntimeError as exc:
-            event = Event(t[n], "solver", f"integrator failed on the step from t = {t[n]:.6g} s: "
-                                          f"{str(exc).splitlines()[-1][:200]}")
-            return (np.hstack(logs) if logs else np.zeros((step_fn.size1_out(1), 0))), carry, [event]
-        logs.append(np.asarray(log))
-        carry = np.asarray(nxt).ravel()
-    return np.hstack(logs), carry, []
+    return np.concatenate([x, held, *states, np.zeros(x.size), p])

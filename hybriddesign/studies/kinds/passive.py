@@ -51,7 +51,7 @@ from hybriddesign.powertrain import topologies
 from hybriddesign.powertrain.plant import SteadyState
 from hybriddesign.report.plots import axis_label, new_figure
 from hybriddesign.sim import metrics, profiles
-from hybriddesign.sim.controllers import Controller
+from hybriddesign.control.laws import TracedLaw as Controller
 from hybriddesign.sim.simulate import SimResult, simulate
 from hybriddesign.studies import fitting
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register

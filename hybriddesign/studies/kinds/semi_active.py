@@ -56,10 +56,10 @@ from hybriddesign.models import dcdc
 from hybriddesign.models.bus import BusParams
 from hybriddesign.models.params import Params, from_si, quantity
 from hybriddesign.powertrain import topologies
-from hybriddesign.powertrain.plant import Plant, assemble
+from hybriddesign.powertrain.plant import Exposed, Plant, assemble
 from hybriddesign.report.plots import axis_label, new_figure
 from hybriddesign.sim import metrics, profiles
-from hybriddesign.sim.controllers import Controller
+from hybriddesign.control.laws import TracedLaw as Controller
 from hybriddesign.sim.simulate import SimResult, simulate
 from hybriddesign.studies import fitting
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
@@ -104,10 +104,12 @@ def with_sensor_lags(plant: Plant, lags: Mapping[str, float]) -> Plant:
     ``d y_m / dt = (y - y_m) / T`` for each ``{output: T}`` (T in s).
     """
     measured = [f"{name}_measured" for name in lags]
+    parameters = Exposed(plant.parameters, tuple(ca.SX.sym(n) for n in plant.parameters), tuple(plant.p0))
 
     def equations(x, u, d):
         args = [ca.vertcat(*[v[n] for n in names]) for v, names in
                 ((x, plant.states), (u, plant.inputs), (d, plant.disturbances))]
+        args.insert(2, parameters.vector)
         f, y = plant.rhs(*args), plant.output(*args)
         rates = {s: f[i] for i, s in enumerate(plant.states)}
         outputs = {s: y[i] for i, s in enumerate(plant.outputs)}
@@ -117,7 +119,7 @@ def with_sensor_lags(plant: Plant, lags: Mapping[str, float]) -> Plant:
         return rates, outputs
 
     return assemble(f"{plant.name}_sensed", [*plant.states, *measured], plant.inputs, plant.disturbances, equations,
-                    defaults=plant.defaults)
+                    defaults=plant.defaults, parameters=parameters, scales=plant.scales)
 
 
 def step_figures(frame: pd.DataFrame, column: str, t_step: float, recovery_fraction: float,

@@ -1,0 +1,124 @@
+"""Rolling a compiled closed-loop step out over a horizon, and sampling host laws between chunks."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import casadi as ca
+import numpy as np
+import pandas as pd
+
+from hybriddesign.control.laws import HostLaw
+from hybriddesign.powertrain.plant import Plant
+
+CHUNK_STEPS = 2000  # steps per mapaccum call: events stop the run within one chunk
+
+
+@dataclass(frozen=True)
+class Event:
+    """Why a run stopped: ``kind`` is "non_finite", "out_of_range", "step_residual", "solver" or "controller"."""
+
+    time: float
+    kind: str
+    message: str
+
+
+
+class HostSampler:
+    """Calls the host laws at their samples and writes their outputs into the held channels ``w``."""
+
+    def __init__(self, plant: Plant, hosts: Sequence[HostLaw], channels: Sequence[str], ratios: Sequence[int],
+                 measure: ca.Function, t: np.ndarray) -> None:
+        self.hosts, self.ratios, self.measure, self.t = hosts, tuple(ratios), measure, t
+        self.names = [*plant.states, *plant.inputs, *plant.outputs]
+        self.rows = {n: list(channels).index(n) for c in hosts for n in c.writes}
+        self.channels = tuple(channels)
+        self.records: dict[str, list[dict]] = {c.name: [] for c in hosts}
+        self.period = math.gcd(*self.ratios)
+
+    def __call__(self, n: int, carry: np.ndarray, w: np.ndarray) -> Event | None:
+        """Sample every host law due at step ``n``; an exception of a law is an event."""
+        due = [k for k, r in enumerate(self.ratios) if n % r == 0]
+        if not due:
+            return None
+        log = np.asarray(self.measure(carry, w[:, n])).ravel()
+        signals = {**dict(zip(self.channels, w[:len(self.channels), n])), **dict(zip(self.names, log))}
+        for k in due:
+            law = self.hosts[k]
+            started = time.perf_counter()
+            try:
+                outputs, diagnostics = law.update(float(self.t[n]), {r: signals[r] for r in law.reads})
+            except Exception as exc:  # noqa: BLE001 - a failing law ends the run as an event
+                return Event(self.t[n], "controller", f"controller {law.name} failed at t = {self.t[n]:.6g} s: "
+                                                      f"{type(exc).__name__}: {exc}")
+            call = time.perf_counter() - started
+            for name, value in zip(law.writes, outputs, strict=True):
+                w[self.rows[name], n:] = float(value)
+            self.records[law.name].append({"time_s": float(self.t[n]), "call_s": call, **dict(diagnostics)})
+        return None
+
+    def frames(self) -> dict[str, pd.DataFrame]:
+        """Per law, its calls as a DataFrame indexed by ``time_s``."""
+        empty = pd.DataFrame(index=pd.Index([], name="time_s"))
+        return {name: pd.DataFrame(rows).set_index("time_s") if rows else empty for name, rows in self.records.items()}
+
+
+def roll_out(step_fn: ca.Function, carry0: np.ndarray, w: np.ndarray, n_steps: int, t: np.ndarray,
+              healthy: Callable[[np.ndarray], bool], sampler: HostSampler | None = None):
+    """The steps in ``mapaccum`` chunks, stopping after a chunk that is not ``healthy``.
+
+    Chunks are :data:`CHUNK_STEPS` long, or the host laws' common period when there are
+    host laws (``sampler`` samples them before each chunk). On a solver exception, that
+    chunk runs step by step up to the failure. Returns ``(logs, carry, events)``: one
+    log column per step done and the carry after the last.
+    """
+    size = min(sampler.period if sampler else CHUNK_STEPS, n_steps)
+    carry_sym = ca.MX.sym("carry", carry0.size)
+    w_sym = ca.MX.sym("w", w.shape[0], size)
+    carries, log_sym = step_fn.mapaccum("closed_loop", size)(carry_sym, w_sym)
+    chunk = ca.Function("chunk", [carry_sym, w_sym], [carries[:, -1], log_sym])
+    # Call through a buffer: arguments and results in numpy memory, no DM conversions.
+    # CasADi is column-major, so a C-order (steps, rows) array is the (rows, steps) matrix.
+    buffer, trigger = chunk.buffer()
+    start, w_chunk, carry = carry0.copy(), np.empty((size, w.shape[0])), np.empty(carry0.size)
+    log = np.empty((size, step_fn.size1_out(1)))
+    for i, array in enumerate((start, w_chunk)):
+        buffer.set_arg(i, memoryview(array))
+    for i, array in enumerate((carry, log)):
+        buffer.set_res(i, memoryview(array))
+    logs = []
+    for first in range(0, n_steps, size):
+        event = sampler(first, start, w) if sampler else None
+        if event is not None:
+            return (np.hstack(logs) if logs else np.zeros((step_fn.size1_out(1), 0))), start, [event]
+        done = min(size, n_steps - first)
+        w_chunk[:done] = w[:, first:first + done].T
+        w_chunk[done:] = w[:, n_steps - 1]  # padding after the end, discarded
+        try:
+            trigger()
+        except RuntimeError:
+            return _step_by_step(step_fn, start.copy(), w, first, first + done, t, logs)
+        if done < size:  # the carry after the last real step
+            carry[:] = np.asarray(step_fn.mapaccum("rest", done)(start, w[:, first:first + done])[0])[:, -1]
+        start[:] = carry
+        logs.append(log[:done].T.copy())
+        if not healthy(logs[-1]):
+            break
+    return np.hstack(logs), start, []
+
+
+def _step_by_step(step_fn, carry, w, first, last, t, logs):
+    """Steps ``first`` to ``last`` one call each, to find the one whose integrator fails."""
+    for n in range(first, last):
+        try:
+            nxt, log = step_fn(carry, w[:, n])
+        except RuntimeError as exc:
+            event = Event(t[n], "solver", f"integrator failed on the step from t = {t[n]:.6g} s: "
+                                          f"{str(exc).splitlines()[-1][:200]}")
+            return (np.hstack(logs) if logs else np.zeros((step_fn.size1_out(1), 0))), carry, [event]
+        logs.append(np.asarray(log))
+        carry = np.asarray(nxt).ravel()
+    return np.hstack(logs), carry, []
