@@ -23,6 +23,7 @@ from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.evaluate import SizingOptions
 from hybriddesign.sizing.headline import CATALOGUE_KEYS, DesignError, HeadlineDesign, evaluate_design, read_design
 from hybriddesign.studies import config as cfg
+from hybriddesign.studies.sweep import DISTRIBUTIONS, SWEEP_SETTINGS
 
 from conftest import REPO_ROOT
 
@@ -109,11 +110,11 @@ def test_unknown_keys_and_whole_tables_validate_or_are_named(tmp_path, data, nam
 
 @fuzz(250)
 @given(data=st.data(), mode=st.sampled_from(["grid", "monte_carlo"]), settings_=st.dictionaries(
-    st.sampled_from(cfg.SWEEP_SETTINGS), values | st.integers(1, 4), max_size=2))
+    st.sampled_from(SWEEP_SETTINGS), values | st.integers(1, 4), max_size=2))
 def test_any_sweep_table_validates_every_point_or_is_named(tmp_path, data, mode, settings_):
     raw = STUDIES["quickstart"]
     paths = ["options." + k for k in cfg.kinds()[raw["kind"]].options.model_fields] + ["seed", "options.nope", "x.y"]
-    distribution = st.dictionaries(st.sampled_from(cfg.DISTRIBUTIONS), st.lists(st.floats(-1, 3), max_size=3),
+    distribution = st.dictionaries(st.sampled_from(DISTRIBUTIONS), st.lists(st.floats(-1, 3), max_size=3),
                                    min_size=1, max_size=1)
     axis_values = st.lists(values | st.floats(0.1, 2.0), max_size=3) | values | distribution
     axes = data.draw(st.dictionaries(st.sampled_from(paths), axis_values, min_size=1, max_size=2))

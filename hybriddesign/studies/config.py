@@ -37,11 +37,10 @@ from __future__ import annotations
 
 import copy
 import difflib
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import pydantic
 
@@ -49,10 +48,8 @@ from hybriddesign import presets
 from hybriddesign.models.params import Params
 from hybriddesign.studies.registry import Study, StudyKind, kinds, split_preset
 
-DISTRIBUTIONS = ("uniform", "loguniform", "normal")
-SWEEP_SETTINGS = ("mode", "samples", "executor", "jobs", "scheduler")
-SWEEP_ROOTS = ("options", "overrides", "hardware", "seed")
-
+if TYPE_CHECKING:
+    from hybriddesign.studies.sweep import Sweep
 
 class ConfigError(Exception):
     """A bad study config: ``file``, and one ``(key_path, message)`` per problem."""
@@ -94,18 +91,6 @@ class _TopLevel(pydantic.BaseModel):
     sweep: dict[str, Any] | None = None
 
 
-class _SweepSettings(pydantic.BaseModel):
-    """The reserved keys of a ``[sweep]`` table."""
-
-    model_config = pydantic.ConfigDict(extra="forbid", strict=True)
-
-    mode: Literal["grid", "monte_carlo"] = "grid"
-    samples: int | None = pydantic.Field(None, ge=1, le=1_000_000)
-    executor: Literal["local", "process", "dask"] = "local"
-    jobs: int | None = pydantic.Field(None, ge=1, le=4096)
-    scheduler: str | None = None
-
-
 @dataclass(frozen=True)
 class HardwareRef:
     """One hardware role: component kind, preset name and edge-unit overrides."""
@@ -118,14 +103,6 @@ class HardwareRef:
     def key_path(self, role: str, key: str) -> str:
         """Where the override ``key`` of ``role`` was written in the config."""
         return f"{'hardware' if key in self.inline else 'overrides'}.{role}.{key}"
-
-
-@dataclass(frozen=True)
-class Sweep:
-    """A validated ``[sweep]`` table: settings and axes (path -> values or distribution)."""
-
-    settings: _SweepSettings
-    axes: Mapping[str, Any]
 
 
 @dataclass(frozen=True)
@@ -203,15 +180,16 @@ def read_toml(path: Path) -> dict[str, Any]:
 
 def build(data: Mapping[str, Any], file: str) -> StudyConfig:
     """Validate a parsed config (a mapping as TOML gives it) and resolve its study."""
+    from hybriddesign.studies.sweep import check_table  # the sweep module builds on this one
     if not isinstance(data, Mapping):
         raise ConfigError(file, "", f"expected a table of keys, got {type(data).__name__}")
     _check_keys(data, file, "")
-    top = _validate(_TopLevel, data, file, "")
+    top = validate_model(_TopLevel, data, file, "")
     spec = _kind(top.kind, file)
-    options = _validate(spec.options, top.options, file, "options")
+    options = validate_model(spec.options, top.options, file, "options")
     hardware = _hardware_refs(top, spec, file)
     loaded = {role: _load_params(role, ref, file) for role, ref in hardware.items()}
-    sweep = _sweep(top, spec, hardware, file) if top.sweep is not None else None
+    sweep = check_table(top.sweep, spec, hardware, file) if top.sweep is not None else None
     study = Study(top.name, top.kind, options, loaded, top.seed, top.description)
     return StudyConfig(file, copy.deepcopy(dict(data)), study, spec, hardware, sweep)
 
@@ -238,7 +216,7 @@ def set_path(data: Mapping[str, Any], path: str, value: Any) -> dict[str, Any]:
 # ---------------------------------------------------------------- validation helpers
 
 
-def _validate(model: type[pydantic.BaseModel], data: Any, file: str, prefix: str) -> Any:
+def validate_model(model: type[pydantic.BaseModel], data: Any, file: str, prefix: str) -> Any:
     try:
         return model.model_validate(data)
     except pydantic.ValidationError as exc:
@@ -257,11 +235,11 @@ def _problem(model: type[pydantic.BaseModel], err: Mapping[str, Any], prefix: st
         return path, "required key is missing"
     bounds = {"greater_than": "> {gt}", "greater_than_equal": ">= {ge}", "less_than": "< {lt}", "less_than_equal": "<= {le}"}
     if kind in bounds:
-        shown = {k: f"{v:g}" if isinstance(v, float) else v for k, v in ctx.items()}
-        return path, f"{_show(value)} is out of range: expected {bounds[kind].format(**shown)}"
+        bound = {k: f"{v:g}" if isinstance(v, float) else v for k, v in ctx.items()}
+        return path, f"{show_value(value)} is out of range: expected {bounds[kind].format(**bound)}"
     if kind.endswith("_type") or kind.endswith("_parsing") or kind in ("model_attributes_type", "dict_type"):
-        return path, f"{_show(value)} has the wrong type: {_expected(kind, err)}"
-    return path, f"{_show(value)}: {err.get('msg', 'invalid value')}"
+        return path, f"{show_value(value)} has the wrong type: {_expected(kind, err)}"
+    return path, f"{show_value(value)}: {err.get('msg', 'invalid value')}"
 
 
 def _expected(kind: str, err: Mapping[str, Any]) -> str:
@@ -271,7 +249,8 @@ def _expected(kind: str, err: Mapping[str, Any]) -> str:
     return f"expected {names[kind]}" if kind in names else str(err.get("msg", "")).lower()
 
 
-def _show(value: Any) -> str:
+def show_value(value: Any) -> str:
+    """A value as messages quote it: strings in quotes, tables as "a table", at most 60 characters."""
     text = repr(value) if isinstance(value, str) else str(value)
     if isinstance(value, dict):
         text = "a table"
@@ -300,10 +279,10 @@ def _fields_at(model: type[pydantic.BaseModel], loc: tuple) -> list[str]:
 
 
 def _unknown_key(key: str, known: list[str]) -> str:
-    return "unknown key" + _hint(key, known)
+    return "unknown key" + did_you_mean(key, known)
 
 
-def _hint(key: str, known: list[str], accepted: bool = True) -> str:
+def did_you_mean(key: str, known: list[str], accepted: bool = True) -> str:
     """'; did you mean 'x'? (accepted: ...)' for a key not among ``known``."""
     close = difflib.get_close_matches(key, known, n=3, cutoff=0.5)
     hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
@@ -313,7 +292,7 @@ def _hint(key: str, known: list[str], accepted: bool = True) -> str:
 def _kind(name: str, file: str) -> StudyKind:
     known = kinds()
     if name not in known:
-        raise ConfigError(file, "kind", f"unknown study kind {name!r}{_hint(name, list(known))}"
+        raise ConfigError(file, "kind", f"unknown study kind {name!r}{did_you_mean(name, list(known))}"
                           + ("" if known else " (no kinds registered)"))
     return known[name]
 
@@ -325,7 +304,7 @@ def _hardware_refs(top: _TopLevel, spec: StudyKind, file: str) -> dict[str, Hard
         for role in getattr(top, section):
             if role not in spec.hardware:
                 problems.append((f"{section}.{role}", f"study kind {spec.name!r} has no hardware role {role!r}"
-                                 + _hint(role, list(spec.hardware))))
+                                 + did_you_mean(role, list(spec.hardware))))
     refs = {}
     for role, default in spec.hardware.items():
         component, preset = split_preset(default)
@@ -336,10 +315,10 @@ def _hardware_refs(top: _TopLevel, spec: StudyKind, file: str) -> dict[str, Hard
             entry = entry.get("preset", preset)
         extra = top.overrides.get(role, {})
         if not isinstance(entry, str) or not entry:
-            problems.append((f"hardware.{role}", f"{_show(entry)} has the wrong type: expected a preset name such as {preset!r}"))
+            problems.append((f"hardware.{role}", f"{show_value(entry)} has the wrong type: expected a preset name such as {preset!r}"))
             continue
         if not isinstance(extra, dict):
-            problems.append((f"overrides.{role}", f"{_show(extra)} has the wrong type: expected a table of <param>_<unit> = value"))
+            problems.append((f"overrides.{role}", f"{show_value(extra)} has the wrong type: expected a table of <param>_<unit> = value"))
             continue
         if "/" in entry:
             named, _, entry = entry.partition("/")
@@ -365,7 +344,7 @@ def _load_params(role: str, ref: HardwareRef, file: str) -> Params:
             raise ConfigError(file, ref.key_path(role, key), _unknown_key(key, list(known)))
         listed = isinstance(known[key].default, tuple) or str(known[key].type).startswith("tuple")
         if "unit" in known[key].metadata and not _numeric(value, listed):
-            raise ConfigError(file, ref.key_path(role, key), f"{_show(value)} has the wrong type: expected "
+            raise ConfigError(file, ref.key_path(role, key), f"{show_value(value)} has the wrong type: expected "
                               + ("a list of numbers" if listed else "a number"))
     try:
         return presets.load(ref.component, ref.preset, ref.overrides)
@@ -394,75 +373,6 @@ def _check_keys(data: Mapping[Any, Any], file: str, prefix: str) -> None:
 
 def _text(exc: BaseException) -> str:
     return str(exc.args[0]) if exc.args else type(exc).__name__
-
-
-def _sweep(top: _TopLevel, spec: StudyKind, hardware: Mapping[str, HardwareRef], file: str) -> Sweep:
-    """Validate the ``[sweep]`` table: settings, axis paths and axis values."""
-    table = top.sweep or {}
-    settings = _validate(_SweepSettings, {k: v for k, v in table.items() if k in SWEEP_SETTINGS}, file, "sweep")
-    axes = {k: v for k, v in table.items() if k not in SWEEP_SETTINGS}
-    problems = []
-    if not axes:
-        problems.append(("sweep", "no field to vary: expected e.g. \"options.<name>\" = [values]"))
-    if settings.mode == "monte_carlo" and settings.samples is None:
-        problems.append(("sweep.samples", "required for mode = \"monte_carlo\": expected a positive integer"))
-    if settings.mode == "grid" and settings.samples is not None:
-        problems.append(("sweep.samples", "only used with mode = \"monte_carlo\""))
-    for path, values in axes.items():
-        message = _axis_path_problem(path, spec, hardware) or _axis_values_problem(values, settings.mode)
-        if message:
-            problems.append((f'sweep."{path}"' if "." in path else f"sweep.{path}", message))
-    if problems:
-        raise ConfigError(file, problems=problems)
-    return Sweep(settings, axes)
-
-
-def _axis_path_problem(path: str, spec: StudyKind, hardware: Mapping[str, HardwareRef]) -> str:
-    keys = path.split(".")
-    root = keys[0]
-    if root not in SWEEP_ROOTS:
-        return f"cannot vary {path!r}: expected a path starting with options., overrides. or hardware., or seed" + \
-            _hint(root, list(SWEEP_SETTINGS + SWEEP_ROOTS), accepted=False)
-    if root == "seed":
-        return "" if len(keys) == 1 else "expected 'seed'"
-    if len(keys) < 2 or not all(keys):
-        return f"expected {root}.<name>"
-    if root == "options":
-        known = list(spec.options.model_fields)
-        return "" if keys[1] in known else f"options has no key {keys[1]!r}" + _hint(keys[1], known)
-    role = keys[1]
-    if role not in hardware:
-        return f"no hardware role {role!r}" + _hint(role, list(hardware))
-    if root == "hardware":
-        return "" if len(keys) == 2 else f"expected hardware.{role} (the preset name)"
-    if len(keys) != 3:
-        return f"expected overrides.{role}.<param>_<unit>"
-    known = list(Params.registry[hardware[role].component].edge_fields())
-    return "" if keys[2] in known else f"{hardware[role].component} has no parameter {keys[2]!r}" + \
-        _hint(keys[2], known)
-
-
-def _axis_values_problem(values: Any, mode: str) -> str:
-    if isinstance(values, list):
-        return "" if values else "empty list: expected at least one value"
-    if mode == "grid":
-        return f"{_show(values)} has the wrong type: expected a list of values"
-    if not isinstance(values, dict) or len(values) != 1 or next(iter(values)) not in DISTRIBUTIONS:
-        return f"{_show(values)}: expected a list of values or one of " + \
-            ", ".join(f"{{ {d} = [a, b] }}" for d in DISTRIBUTIONS)
-    (name, args), = values.items()
-    numbers = isinstance(args, list) and len(args) == 2 and all(
-        isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in args)
-    if not numbers:
-        return f"{name} = {_show(args)}: expected two finite numbers [a, b]"
-    a, b = args
-    if name == "normal" and not b > 0:
-        return f"normal = {args}: expected a standard deviation > 0"
-    if name != "normal" and not a < b:
-        return f"{name} = {args}: expected lower < upper"
-    if name == "loguniform" and not a > 0:
-        return f"loguniform = {args}: expected bounds > 0"
-    return ""
 
 
 def _drop_none(value: Any) -> Any:

@@ -5,9 +5,10 @@ its own (same seed as the base study unless ``seed`` is swept, so points differ
 only in the swept fields). A point that fails, at validation or while running,
 is recorded with its error and the sweep carries on; :func:`check_points`
 validates every point without running any. Finished points can be kept in a
-file as they finish, so that an interrupted sweep resumes where it stopped. The result is one table
-row per point: ``point``, the swept fields, the point's metrics, ``status`` and
-``error``; and a figure of the first metric against the first swept field.
+file as they finish, so that an interrupted sweep resumes where it stopped. The
+result is one table row per point: ``point``, the swept fields, the point's
+metrics, ``status`` and ``error``; and a figure of the first metric against the
+first swept field. :func:`check_table` validates the ``[sweep]`` table of a config.
 """
 
 from __future__ import annotations
@@ -15,16 +16,116 @@ from __future__ import annotations
 import importlib
 import itertools
 import json
+import math
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Literal, Mapping
 
 import numpy as np
 import pandas as pd
+import pydantic
 
+from hybriddesign.models.params import Params
 from hybriddesign.report.plots import label_from_name, new_figure
 from hybriddesign.studies import executors
-from hybriddesign.studies.config import ConfigError, StudyConfig, Sweep, build, set_path
-from hybriddesign.studies.registry import KINDS, RunContext, StudyResult
+from hybriddesign.studies.config import (
+    ConfigError, HardwareRef, StudyConfig, build, did_you_mean, set_path, show_value, validate_model,
+)
+from hybriddesign.studies.registry import KINDS, RunContext, StudyKind, StudyResult
+
+DISTRIBUTIONS = ("uniform", "loguniform", "normal")
+SWEEP_SETTINGS = ("mode", "samples", "executor", "jobs", "scheduler")
+SWEEP_ROOTS = ("options", "overrides", "hardware", "seed")
+
+
+class _SweepSettings(pydantic.BaseModel):
+    """The reserved keys of a ``[sweep]`` table."""
+
+    model_config = pydantic.ConfigDict(extra="forbid", strict=True)
+
+    mode: Literal["grid", "monte_carlo"] = "grid"
+    samples: int | None = pydantic.Field(None, ge=1, le=1_000_000)
+    executor: Literal["local", "process", "dask"] = "local"
+    jobs: int | None = pydantic.Field(None, ge=1, le=4096)
+    scheduler: str | None = None
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated ``[sweep]`` table: settings and axes (path -> values or distribution)."""
+
+    settings: _SweepSettings
+    axes: Mapping[str, Any]
+
+
+def check_table(table: Mapping[str, Any], spec: StudyKind, hardware: Mapping[str, HardwareRef], file: str) -> Sweep:
+    """Validate a config's ``[sweep]`` table: settings, axis paths and axis values."""
+    settings = validate_model(_SweepSettings, {k: v for k, v in table.items() if k in SWEEP_SETTINGS}, file, "sweep")
+    axes = {k: v for k, v in table.items() if k not in SWEEP_SETTINGS}
+    problems = []
+    if not axes:
+        problems.append(("sweep", "no field to vary: expected e.g. \"options.<name>\" = [values]"))
+    if settings.mode == "monte_carlo" and settings.samples is None:
+        problems.append(("sweep.samples", "required for mode = \"monte_carlo\": expected a positive integer"))
+    if settings.mode == "grid" and settings.samples is not None:
+        problems.append(("sweep.samples", "only used with mode = \"monte_carlo\""))
+    for path, values in axes.items():
+        message = _axis_path_problem(path, spec, hardware) or _axis_values_problem(values, settings.mode)
+        if message:
+            problems.append((f'sweep."{path}"' if "." in path else f"sweep.{path}", message))
+    if problems:
+        raise ConfigError(file, problems=problems)
+    return Sweep(settings, axes)
+
+
+def _axis_path_problem(path: str, spec: StudyKind, hardware: Mapping[str, HardwareRef]) -> str:
+    keys = path.split(".")
+    root = keys[0]
+    if root not in SWEEP_ROOTS:
+        return f"cannot vary {path!r}: expected a path starting with options., overrides. or hardware., or seed" + \
+            did_you_mean(root, list(SWEEP_SETTINGS + SWEEP_ROOTS), accepted=False)
+    if root == "seed":
+        return "" if len(keys) == 1 else "expected 'seed'"
+    if len(keys) < 2 or not all(keys):
+        return f"expected {root}.<name>"
+    if root == "options":
+        known = list(spec.options.model_fields)
+        return "" if keys[1] in known else f"options has no key {keys[1]!r}" + did_you_mean(keys[1], known)
+    role = keys[1]
+    if role not in hardware:
+        return f"no hardware role {role!r}" + did_you_mean(role, list(hardware))
+    if root == "hardware":
+        return "" if len(keys) == 2 else f"expected hardware.{role} (the preset name)"
+    if len(keys) != 3:
+        return f"expected overrides.{role}.<param>_<unit>"
+    known = list(Params.registry[hardware[role].component].edge_fields())
+    return "" if keys[2] in known else f"{hardware[role].component} has no parameter {keys[2]!r}" + \
+        did_you_mean(keys[2], known)
+
+
+def _axis_values_problem(values: Any, mode: str) -> str:
+    if isinstance(values, list):
+        return "" if values else "empty list: expected at least one value"
+    if mode == "grid":
+        return f"{show_value(values)} has the wrong type: expected a list of values"
+    if not isinstance(values, dict) or len(values) != 1 or next(iter(values)) not in DISTRIBUTIONS:
+        return f"{show_value(values)}: expected a list of values or one of " + \
+            ", ".join(f"{{ {d} = [a, b] }}" for d in DISTRIBUTIONS)
+    (name, args), = values.items()
+    numbers = isinstance(args, list) and len(args) == 2 and all(
+        isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in args)
+    if not numbers:
+        return f"{name} = {show_value(args)}: expected two finite numbers [a, b]"
+    a, b = args
+    if name == "normal" and not b > 0:
+        return f"normal = {args}: expected a standard deviation > 0"
+    if name != "normal" and not a < b:
+        return f"{name} = {args}: expected lower < upper"
+    if name == "loguniform" and not a > 0:
+        return f"loguniform = {args}: expected bounds > 0"
+    return ""
+
+
 
 
 def points(sweep: Sweep, seed: int) -> list[dict[str, Any]]:
