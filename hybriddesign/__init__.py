@@ -51,20 +51,10 @@ def run_study(
     executor: str | None = None,
     console: Console | None = None,
 ) -> Run:
-    """Validate and run a study config and write its run folder; returns the :class:`~hybriddesign.studies.runner.Run`.
+    """Validate and run a study config (TOML path or mapping), write its run folder, return the ``Run``.
 
-    Parameters
-    ----------
-    source : path of a study TOML file, or the same content as a mapping
-    out : parent of the ``<study-name>/`` result folders (default ``./results``)
-    jobs : processes for a sweep (``> 1`` uses a process pool)
-    scheduler : Dask scheduler address (``tcp://host:port``) for a sweep
-    quiet : no progress or log lines
-    executor : ``"local"``, ``"process"`` or ``"dask"``, overriding the config's choice
-    console : rich console for progress and log lines (default: stderr)
-
-    Raises ``ConfigError`` for bad input (nothing written) and ``RunError`` for a
-    study that failed (no run folder left). See :func:`hybriddesign.studies.runner.run_study`.
+    The options are those of :func:`hybriddesign.studies.runner.run_study` (documented
+    there): results root, sweep processes or Dask scheduler, quiet, executor, console.
     """
     from hybriddesign.studies.runner import run_study as run
 

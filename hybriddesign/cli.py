@@ -150,7 +150,7 @@ def _count(text: str) -> int:
 
 def _table(title: str, *columns: str, right: Sequence[str] = ()) -> Table:
     """A rich table whose cells wrap (fold) rather than being cut with an ellipsis."""
-    table = Table(title=title)
+    table = Table(title=title, title_justify="left")
     for column in columns:
         table.add_column(column, overflow="fold", justify="right" if column in right else "left")
     return table
@@ -251,8 +251,8 @@ def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
             shown = ", ".join(f"{k}={v!r}" for k, v in values.items())
             _say(err, f"{args.study}: sweep point {index} ({shown}): {message}")
         if failures:
-            _say(err, f"{args.study}: {len(failures)} sweep points are invalid"
-                 + (f" ({FAILURES_SHOWN} shown)" if len(failures) > FAILURES_SHOWN else ""))
+            _say(err, f"{args.study}: {len(failures)} of {len(points(config.sweep, study.seed))} sweep points are invalid"
+                 + (f" (first {FAILURES_SHOWN} shown)" if len(failures) > FAILURES_SHOWN else ""))
             return BAD_INPUT
     extent = f", sweep of {len(points(config.sweep, study.seed))} points" if config.sweep else ""
     hardware = ", ".join(f"{role}={ref.component}/{ref.preset}" for role, ref in config.hardware.items()) or "no hardware"

@@ -24,20 +24,8 @@ from hybriddesign.studies import results
 from hybriddesign.studies.registry import StudyResult
 from hybriddesign.studies.runner import ConsoleContext
 
-from test_config import KIND, base, widget  # noqa: F401  (widget is a fixture)
-
-GOOD = f'name = "cli"\nkind = "{KIND}"\nseed = 1\n[options]\ngain = 2.0\n'
-
-
-@pytest.fixture
-def study(tmp_path):
-    def write(text=GOOD, name="study.toml"):
-        path = tmp_path / name
-        path.write_text(text)
-        return path
-
-    return write
-
+from test_cli import GOOD, study  # noqa: F401  (study is a fixture)
+from test_config import KIND, widget  # noqa: F401  (widget is a fixture)
 
 def one_line(err: str) -> str:
     assert err.count("\n") == 1 and "Traceback" not in err, err
@@ -139,7 +127,7 @@ def test_validate_checks_every_sweep_point(widget, study, capsys):
     assert capsys.readouterr().err.splitlines() == [
         f"{path}: sweep point 1 (options.gain=-1.0): options.gain: -1.0 is out of range: expected > 0",
         f"{path}: sweep point 2 (options.gain=-2.0): options.gain: -2.0 is out of range: expected > 0",
-        f"{path}: 2 sweep points are invalid"]
+        f"{path}: 2 of 3 sweep points are invalid"]
 
 
 def test_report_says_when_a_table_is_cut(run_folder):
