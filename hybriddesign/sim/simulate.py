@@ -169,8 +169,8 @@ def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
 
     ``carry = [x; written inputs; controller states; last sub-step increment; p]``,
     ``w = [channels; update flags]``,
-    ``log = [x; u; y; max step residual]`` at the start of the step; ``measure(carry, w)``
-    is the log row with the held inputs and no controller sample (the record's last row).
+    ``log = [x; u; y; max step residual]`` at the start of the step, ``u`` as sampled then;
+    ``measure(carry, w)`` is that log row without the integration (the record's last row).
     """
     nx, nw, npar = len(plant.states), len(layout.written), len(plant.parameters)
     ns = sum(c.state_size for c in controllers)
@@ -333,6 +333,8 @@ def simulate(
     sampler = HostSampler(plant, hosts, layout.channels, layout.host_ratios, measure, t) if hosts else None
     logs, carry, events = roll_out(step_fn, carry0, w, n_steps, t, _health_check(plant, limits, residual_limit),
                                     sampler)
+    if sampler and not events:  # the last row shows the inputs sampled at its time, as every row does
+        events = [e for e in [sampler(logs.shape[1], carry, w)] if e is not None]
     logs = np.hstack([logs, np.asarray(measure(carry, w[:, logs.shape[1]]))])
     run = time.perf_counter() - started
 
