@@ -1,1 +1,2 @@
-"""report room of hybriddesign (see DESIGN.md)."""
+"""Plots (matplotlib) and the study report (Markdown and HTML with the figures). See docs/architecture.md.
+"""

@@ -1,1 +1,3 @@
-"""sim room of hybriddesign (see DESIGN.md)."""
+"""Closed-loop simulation of a plant under traced and host laws, profiles, events and metrics.
+See docs/architecture.md.
+"""

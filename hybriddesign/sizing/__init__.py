@@ -1,1 +1,3 @@
-"""sizing room of hybriddesign (see DESIGN.md)."""
+"""The component catalogue, vectorised evaluation of many candidate designs, and the optimisers
+(exhaustive, mixed-integer, Pareto) that choose parts against endurance. See docs/architecture.md.
+"""
