@@ -1,1 +1,2 @@
-"""report room of hybriddesign: the plotting style and the study report (Markdown, HTML); see docs/architecture.md."""
+"""Plots (matplotlib) and the study report (Markdown and HTML with the figures). See docs/architecture.md.
+"""
