@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import io
 import json
 import tomllib
 
 import pandas as pd
 import pytest
+from rich.console import Console
 
 import hybriddesign
 from hybriddesign.report import document
@@ -122,7 +124,7 @@ def test_metrics_are_plain_json_values():
 
 
 def test_console_context_nests_progress_and_times_stages():
-    ctx = ConsoleContext(quiet=False)
+    ctx = ConsoleContext(quiet=False, console=Console(file=io.StringIO(), force_terminal=True))  # live bars
     seen = [(i, j) for i in ctx.progress(range(2), description="outer") for j in ctx.progress(range(3))]
     assert len(seen) == 6 and ctx._bars is None
     with ctx.stage("solve"):
