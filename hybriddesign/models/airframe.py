@@ -22,8 +22,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from hybriddesign.models import ops
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.params import Params, quantity
-from hybriddesign.models.propulsor import GRAVITY, PropulsorParams
+from hybriddesign.models.propulsor import PropulsorParams
 
 LAYOUTS = ("x", "plus")
 

@@ -14,14 +14,13 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from hybriddesign.models import ops
+from hybriddesign.models.constants import GAS_CONSTANT_AIR, GRAVITY
 from hybriddesign.models.params import Params, quantity
 
 # ISA troposphere constants (ISO 2533)
 SEA_LEVEL_PRESSURE = 101325.0  # Pa
 SEA_LEVEL_TEMPERATURE = 288.15  # K
 LAPSE_RATE = 0.0065  # K/m
-GAS_CONSTANT_AIR = 287.05287  # J/(kg K)
-GRAVITY = 9.80665  # m/s^2
 _PRESSURE_EXPONENT = GRAVITY / (GAS_CONSTANT_AIR * LAPSE_RATE)  # about 5.2559
 
 
