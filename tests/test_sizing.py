@@ -15,7 +15,7 @@ from hybriddesign.models import rectifier, vehicle
 from hybriddesign.models.propulsor import air_density, momentum_hover_power
 from hybriddesign.sizing.evaluate import (
     SizingOptions, SizingSpace, blocks, candidate_figures, constraint_names, design, evaluate,
-    evaluate_block, prepared_fields,
+    evaluate_block, prepared_fields, slack_margins,
 )
 from hybriddesign.sizing import optimise
 from hybriddesign.sizing.optimise import (
@@ -288,11 +288,11 @@ def test_same_physics_on_casadi_symbols():
     v = single()
     sym = ca.SX.sym("fuel")
     figures, slacks = candidate_figures({**v, "fuel": sym}, OPTIONS)
-    f = ca.Function("f", [sym], [figures["endurance"], ca.vertcat(*slacks.values())])
+    f = ca.Function("f", [sym], [figures["endurance"], ca.vertcat(*slack_margins(slacks))])
     num_fig, num_slack = candidate_figures(v, OPTIONS)
     e, s = f(1.5)
     assert float(e) == pytest.approx(num_fig["endurance"], rel=1e-12)
-    assert np.allclose(np.asarray(s).ravel(), list(num_slack.values()), rtol=1e-12)
+    assert np.allclose(np.asarray(s).ravel(), slack_margins(num_slack), rtol=1e-12)
 
 
 def priced_space(**prices):

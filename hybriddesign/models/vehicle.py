@@ -20,15 +20,22 @@ hold the bus at the operating current: :func:`dc_source_line` reads that model's
 
 from __future__ import annotations
 
-from typing import Any, Callable
+import functools
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from hybriddesign.models import ops, rectifier
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.generator import MachineParams
+from hybriddesign.models.propulsor import air_density, momentum_hover_power
 from hybriddesign.models.rectifier import RectifierParams
 
-GRAVITY = 9.80665  # standard gravity, m/s^2
+# Momentum-theory propulsor defaults (figure of merit x motor/ESC efficiency = 0.52): the
+# conservative end of thesis table 3.2, whose ideal over electrical power at 50 % throttle
+# spans 0.52-0.66 over 18-30 in propellers.
+FIGURE_OF_MERIT = 0.65
+DRIVE_EFFICIENCY = 0.8
 
 
 def hybrid_specific_energy(fuel_specific_energy: Any, engine_efficiency: Any, generator_efficiency: Any) -> Any:
@@ -40,14 +47,24 @@ def hybrid_specific_energy(fuel_specific_energy: Any, engine_efficiency: Any, ge
     return fuel_specific_energy * engine_efficiency * generator_efficiency
 
 
-def take_off_mass(fixed_mass: Any, frame_fraction: Any) -> Any:
-    """Take-off mass closing eq. 3.3 ``m_TO = m_FR + m_PR + m_AV + m_PS + m_PL``, kg.
+def mass_closure(parts: Mapping[str, Any], frame_base_mass: Any, frame_fraction: Any,
+                 take_off: Any = None) -> tuple[Any, dict[str, Any]]:
+    """Take-off mass and its breakdown, kg, closing eq. 3.3 ``m_TO = m_FR + m_PR + m_AV + m_PS + m_PL``.
 
     The frame mass is modelled as ``m_FR = m_FR0 + f m_TO`` (structure grows with the
-    aircraft it carries), so the closure is ``m_TO = fixed / (1 - f)`` where
-    ``fixed = m_FR0 + m_PR + m_AV + m_PS + m_PL`` and ``0 <= f < 1``.
+    aircraft it carries), so the closure is ``m_TO = (m_FR0 + sum(parts)) / (1 - f)``,
+    ``0 <= f < 1``; ``parts`` are the other terms (propulsors, avionics, power source,
+    payload) by name. Given ``take_off`` (a declared mass to check), the frame is that
+    of an aircraft of that mass instead, and the breakdown's sum shows the mismatch.
+
+    Returns
+    -------
+    take_off : the closed (or the given) take-off mass.
+    breakdown : ``frame`` followed by ``parts``.
     """
-    return fixed_mass / (1.0 - frame_fraction)
+    if take_off is None:
+        take_off = (frame_base_mass + sum(parts.values())) / (1.0 - frame_fraction)
+    return take_off, {"frame": frame_base_mass + frame_fraction * take_off, **parts}
 
 
 def thrust_per_rotor(mass: Any, rotors: Any, thrust_to_weight: Any = 1.0) -> Any:
@@ -61,19 +78,49 @@ def curve_exponents(thrusts: tuple[Any, Any, Any], powers: tuple[Any, Any, Any])
     return ops.log(p2 / p1) / ops.log(t2 / t1), ops.log(p3 / p2) / ops.log(t3 / t2)
 
 
-def curve_power(thrust: Any, thrusts: tuple[Any, Any, Any], powers: tuple[Any, Any, Any]) -> Any:
+def curve_power(thrust: Any, thrusts: tuple[Any, Any, Any], powers: tuple[Any, Any, Any],
+                corner: float | None = None) -> Any:
     """Electrical input power of one propulsor at ``thrust``, W, from its test curve.
 
     The curve is the manufacturer's three points (50, 75, 100 % throttle): thrust
     ``thrusts`` N and input power ``powers`` W. Between points, and beyond the ends
     with the end segments' slopes, it is interpolated as a power law ``P = P_i
     (T / T_i)^k_i`` (linear in log-log axes), which is exact for momentum theory
-    (``k = 1.5``) and keeps ``P(0) = 0``.
+    (``k = 1.5``) and keeps ``P(0) = 0``. With ``corner`` (a relative thrust width) the
+    slope change at the 75 % point is rounded by a softplus in ``u = log(T / T_75)``,
+    ``log P = log P_75 + k_1 u + (k_2 - k_1) softplus(u, 1 / corner)``, so the power is
+    smooth for optimisers (error at most ``|k_2 - k_1| log(2) corner`` in ``log P``).
     """
     k1, k2 = curve_exponents(thrusts, powers)
+    if corner is not None:
+        u = ops.log(thrust / thrusts[1])
+        return powers[1] * ops.exp(k1 * u + (k2 - k1) * ops.softplus(u, 1.0 / corner))
     low = powers[0] * ops.exp(k1 * ops.log(thrust / thrusts[0]))
     high = powers[1] * ops.exp(k2 * ops.log(thrust / thrusts[1]))
     return ops.hard_where(thrust < thrusts[1], low, high)
+
+
+def propulsor_power(thrust: Any, density: Any, curve: tuple[tuple[Any, Any, Any], tuple[Any, Any, Any]] | None = None,
+                    diameter: Any = None, figure_of_merit: Any = FIGURE_OF_MERIT,
+                    drive_efficiency: Any = DRIVE_EFFICIENCY, corner: float | None = None) -> Any:
+    """Electrical input power of one propulsor at ``thrust`` N in air of ``density`` kg/m^3, W.
+
+    With a test ``curve`` ``(thrusts, powers)`` measured at sea level: :func:`curve_power`
+    of the curve at fixed rpm, thrust and power both scaled by ``density / rho_0``
+    (:func:`density_scaled_curve`). Without: momentum theory (sec. 3.9)
+    ``T^1.5 / sqrt(2 rho A) / (FM eta_drive)`` for propeller ``diameter`` m, with the
+    module's documented defaults :data:`FIGURE_OF_MERIT` and :data:`DRIVE_EFFICIENCY`.
+    """
+    if curve is not None:
+        return curve_power(thrust, *density_scaled_curve(*curve, density), corner=corner)
+    return momentum_hover_power(thrust, diameter, density, figure_of_merit) / drive_efficiency
+
+
+def density_scaled_curve(thrusts: tuple[Any, Any, Any], powers: tuple[Any, Any, Any],
+                         density: Any) -> tuple[tuple[Any, Any, Any], tuple[Any, Any, Any]]:
+    """A sea-level test curve at air ``density``: at fixed rpm thrust and power scale with ``rho / rho_0``."""
+    r = density / air_density(0.0)
+    return tuple(r * t for t in thrusts), tuple(r * p for p in powers)
 
 
 def climb_power_ratio(thrust: Any, diameter: Any, air_density: Any, climb_speed: Any) -> Any:
@@ -161,26 +208,35 @@ def hover_endurance(
     thrusts: tuple[Any, Any, Any],
     powers: tuple[Any, Any, Any],
     fuel_per_joule: Any,
+    corner: float | None = None,
 ) -> Any:
     """Hover endurance with fuel burning off, s, in closed form.
 
     Hover power of ``rotors`` propulsors following :func:`curve_power` is a power
     law in mass on each curve segment, ``P = n P_i (m g / (n T_i))^k_i``, and the
-    fuel flow ``mdot = fuel_per_joule P`` (:func:`fuel_flow` without idle flow,
-    ``fuel_per_joule = bsfc / eta``), so ``integral dm / mdot`` is exact per segment.
-    The mass falls from ``take_off`` to ``take_off - fuel``; the segment boundary is
-    the mass at which each rotor gives the 75 % throttle thrust.
+    fuel flow ``mdot = fuel_per_joule P`` (:func:`fuel_flow` per watt, without idle
+    flow), so ``integral dm / mdot`` is exact per segment. The mass falls from
+    ``take_off`` to ``take_off - fuel``; the segment boundary is the mass at which each
+    rotor gives the 75 % throttle thrust. With ``corner`` (a relative mass width) the
+    clamps of the segment ends to that boundary are smooth (:func:`ops.smooth_min`,
+    :func:`ops.smooth_max`), so the result is smooth for optimisers.
     """
     k1, k2 = curve_exponents(thrusts, powers)
     knot = rotors * thrusts[1] / GRAVITY
     end = take_off - fuel
+    if corner is None:
+        lower, upper = ops.hard_min, ops.hard_max
+    else:
+        sharpness = 1.0 / (corner * knot)
+        lower = functools.partial(ops.smooth_min, sharpness=sharpness)
+        upper = functools.partial(ops.smooth_max, sharpness=sharpness)
 
     def coeff(p_i, t_i, k):  # mdot = coeff * m^k on a segment
         return fuel_per_joule * rotors * p_i * ops.exp(-k * ops.log(rotors * t_i / GRAVITY))
 
-    low_hi, high_lo = ops.hard_min(take_off, knot), ops.hard_max(end, knot)
-    low = _power_law_time(ops.hard_max(low_hi, end), end, coeff(powers[0], thrusts[0], k1), k1)
-    high = _power_law_time(take_off, ops.hard_min(high_lo, take_off), coeff(powers[1], thrusts[1], k2), k2)
+    low_hi, high_lo = lower(take_off, knot), upper(end, knot)
+    low = _power_law_time(upper(low_hi, end), end, coeff(powers[0], thrusts[0], k1), k1)
+    high = _power_law_time(take_off, lower(high_lo, take_off), coeff(powers[1], thrusts[1], k2), k2)
     return low + high
 
 
@@ -204,9 +260,14 @@ def endurance_quadrature(fuel_rate: Callable[[Any], Any], take_off: Any, fuel: A
     return half * total
 
 
-def battery_energy(capacity: Any, cells_series: Any, cell_voltage: Any, soc_window: Any) -> Any:
-    """Usable battery energy, J: charge (C) x nominal pack voltage x usable SoC window."""
-    return capacity * cells_series * cell_voltage * soc_window
+def pack_energy(capacity: Any, cells_series: Any, cell_voltage: Any) -> Any:
+    """Rated battery energy, J: charge (C) x nominal pack voltage (cells x cell voltage)."""
+    return capacity * cells_series * cell_voltage
+
+
+def battery_energy(rated_energy: Any, soc_window: Any) -> Any:
+    """Usable battery energy, J: rated energy (:func:`pack_energy`) x usable SoC window."""
+    return rated_energy * soc_window
 
 
 def battery_endurance(usable_energy: Any, hover_power: Any, reserve_fraction: Any) -> Any:

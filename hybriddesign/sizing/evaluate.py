@@ -25,8 +25,9 @@ import pandas as pd
 
 from hybriddesign import presets
 from hybriddesign.models import ops, vehicle
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.params import Params, quantity, to_si
-from hybriddesign.models.propulsor import air_density, momentum_hover_power
+from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.design import Design
 
 
@@ -81,8 +82,10 @@ class SizingOptions(Params):
         "max power near 2400 W / 2 Nm = 11460 rpm",
     )
     engine_continuous_fraction: float = quantity("1", 0.8, gt=0, le=1, doc="assumed: continuous/max engine power")
-    figure_of_merit: float = quantity("1", 0.65, gt=0, le=1, doc="momentum-theory fallback for missing power curves")
-    drive_efficiency: float = quantity("1", 0.8, gt=0, le=1, doc="motor x ESC efficiency in the momentum fallback")
+    figure_of_merit: float = quantity("1", vehicle.FIGURE_OF_MERIT, gt=0, le=1,
+                                      doc="momentum-theory fallback for missing power curves (vehicle.FIGURE_OF_MERIT)")
+    drive_efficiency: float = quantity("1", vehicle.DRIVE_EFFICIENCY, gt=0, le=1,
+                                       doc="motor x ESC efficiency in the momentum fallback (vehicle.DRIVE_EFFICIENCY)")
     climb_speed: float = quantity("m_per_s", 2.0, ge=0, doc="axial climb speed the power unit must sustain")
     cruise_speed: float = quantity("m_per_s", 10.0, ge=0, doc="level cruise speed the power unit must sustain")
     drag_area: float = quantity("m2", 0.05, ge=0, doc="assumed: drag area C_D S of the airframe with payload")
@@ -249,7 +252,7 @@ def prepared_fields(axis: Axis, options: SizingOptions) -> dict[str, np.ndarray]
     """An axis' field arrays with missing figures filled by the documented fallbacks.
 
     Missing power-curve points come from momentum theory at sea level,
-    ``P = T^1.5 / sqrt(2 rho A) / (FM eta_drive)`` (``momentum_hover_power``); a
+    ``P = T^1.5 / sqrt(2 rho A) / (FM eta_drive)`` (:func:`vehicle.propulsor_power`); a
     missing continuous generator current is ``generator_continuous_fraction`` of the max.
     The engine's ``engine_speed`` becomes its best-efficiency speed:
     ``best_speed_fraction`` x the max-power speed (or, where that is not given,
@@ -262,11 +265,11 @@ def prepared_fields(axis: Axis, options: SizingOptions) -> dict[str, np.ndarray]
     """
     v = dict(axis.values)
     if axis.name == "propulsor":
-        rho0 = air_density(0.0)
         for pct in (50, 75, 100):
-            fallback = momentum_hover_power(v[f"thrust_{pct}"], v["diameter"], rho0, options.figure_of_merit)
-            v[f"power_{pct}"] = np.where(np.isnan(v[f"power_{pct}"]), fallback / options.drive_efficiency,
-                                         v[f"power_{pct}"])
+            fallback = vehicle.propulsor_power(v[f"thrust_{pct}"], air_density(0.0), diameter=v["diameter"],
+                                               figure_of_merit=options.figure_of_merit,
+                                               drive_efficiency=options.drive_efficiency)
+            v[f"power_{pct}"] = np.where(np.isnan(v[f"power_{pct}"]), fallback, v[f"power_{pct}"])
     if axis.name == "engine":
         torque = v.pop("engine_torque")
         rated = np.where(np.isnan(v["engine_speed"]), v["engine_power"] / torque, v["engine_speed"])
@@ -327,7 +330,26 @@ def constraint_names(options: SizingOptions) -> tuple[str, ...]:
     return names + (("min_endurance",) if options.min_endurance > 0 else ())
 
 
-def candidate_figures(v: Mapping[str, Any], o: SizingOptions) -> tuple[dict[str, Any], dict[str, Any]]:
+POWER_SOURCE = ("engine", "generator", "power_unit", "fuel", "fuel_system", "battery")  # of part_masses
+
+
+def part_masses(v: Mapping[str, Any], o: SizingOptions) -> dict[str, Any]:
+    """The terms of eq. 3.3 other than the frame, kg, of candidates with field values ``v``.
+
+    Propulsor sets, avionics, the power source (:data:`POWER_SOURCE`: engine,
+    generator, hybrid unit, fuel with its tank, battery packs) and payload; the input
+    of :func:`vehicle.mass_closure`.
+    """
+    return {
+        "propulsors": v["rotors"] * v["prop_mass"], "avionics": o.avionics_mass, "engine": v["engine_mass"],
+        "generator": v["generator_mass"], "power_unit": o.power_unit_mass, "fuel": v["fuel"],
+        "fuel_system": o.fuel_system_fraction * v["fuel"],
+        "battery": v["series"] * v["parallel"] * v["battery_mass"], "payload": v["payload"],
+    }
+
+
+def candidate_figures(v: Mapping[str, Any], o: SizingOptions,
+                      corner: float | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """Derived figures and constraint slacks of candidates with field values ``v``.
 
     Parameters
@@ -336,6 +358,10 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions) -> tuple[dict[str,
         symbols): the fields of :data:`PART_COLUMNS` (SI) plus ``rotors``, ``series``,
         ``parallel``, ``fuel`` (kg) and ``payload`` (kg).
     o : requirements and modelling choices.
+    corner : None for the exact figures; a relative width rounds the two corners of
+        the physics (the power curve's knot, :func:`vehicle.curve_power`, and the
+        endurance's segment split, :func:`vehicle.hover_endurance`) so that every
+        figure is smooth (the mixed-integer formulation).
 
     Returns
     -------
@@ -351,48 +377,50 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions) -> tuple[dict[str,
         generator_speed rad/s (the speed at which generator + rectifier hold the bus
         at ``held_cell_voltage`` per cell while delivering the hover power; matched to
         the engine's best-efficiency speed times the gear ratio).
-    slacks : constraint name -> relative margin, feasible where >= 0.
+    slacks : constraint name -> relative margin, feasible where >= 0; a tuple of
+        margins where the constraint holds a max or min (``max(climb, cruise)``): the
+        slack is their minimum (:func:`slack_value`), and each is a smooth constraint.
     """
     rho = air_density(o.altitude)
-    r = rho / air_density(0.0)  # fixed-rpm curve scales thrust and power with density
-    thrusts = tuple(r * v[f"thrust_{p}"] for p in (50, 75, 100))
-    powers = tuple(r * v[f"power_{p}"] for p in (50, 75, 100))
+    curve = (tuple(v[f"thrust_{p}"] for p in (50, 75, 100)), tuple(v[f"power_{p}"] for p in (50, 75, 100)))
+    thrusts, powers = vehicle.density_scaled_curve(*curve, rho)
     n = v["rotors"]
     bus = v["series"] * v["cells"] * o.cell_voltage
     capacity = v["parallel"] * v["capacity"]
-    battery_mass = v["series"] * v["parallel"] * v["battery_mass"]
-    source_mass = (v["engine_mass"] + v["generator_mass"] + o.power_unit_mass
-                   + v["fuel"] * (1.0 + o.fuel_system_fraction) + battery_mass)
-    fixed = o.frame_base_mass + n * v["prop_mass"] + o.avionics_mass + source_mass + v["payload"]
-    m_to = vehicle.take_off_mass(fixed, o.frame_fraction)
+    masses = part_masses(v, o)
+    m_to, _ = vehicle.mass_closure(masses, o.frame_base_mass, o.frame_fraction)
+    source_mass = sum(masses[k] for k in POWER_SOURCE)
+
+    def power(mass, thrust_to_weight=1.0):  # electrical, all rotors, W
+        thrust = vehicle.thrust_per_rotor(mass, n, thrust_to_weight)
+        return n * vehicle.propulsor_power(thrust, rho, curve, corner=corner)
+
     hover_thrust = vehicle.thrust_per_rotor(m_to, n)
-    hover = n * vehicle.curve_power(hover_thrust, thrusts, powers)
-    peak = n * vehicle.curve_power(o.thrust_to_weight * hover_thrust, thrusts, powers)
+    hover, peak = power(m_to), power(m_to, o.thrust_to_weight)
     climb = hover * vehicle.climb_power_ratio(hover_thrust, v["diameter"], rho, o.climb_speed)
-    weight = m_to * vehicle.GRAVITY
+    weight = m_to * GRAVITY
     cruise = hover * vehicle.cruise_power_ratio(hover_thrust, v["diameter"], rho, o.cruise_speed, o.drag_area, weight)
-    sustained = ops.hard_max(climb, cruise)
-    fuel_per_joule = v["bsfc"] / o.conversion_efficiency
     usable_fuel = o.usable_fuel_fraction * v["fuel"]
     if o.idle_fuel_flow > 0:
         def rate(m):
-            p = n * vehicle.curve_power(vehicle.thrust_per_rotor(m, n), thrusts, powers)
-            return vehicle.fuel_flow(p, v["bsfc"], o.conversion_efficiency, o.idle_fuel_flow)
+            return vehicle.fuel_flow(power(m), v["bsfc"], o.conversion_efficiency, o.idle_fuel_flow)
         endurance = vehicle.endurance_quadrature(rate, m_to, usable_fuel, o.quadrature_nodes)
     else:
-        endurance = vehicle.hover_endurance(m_to, usable_fuel, n, thrusts, powers, fuel_per_joule)
-    energy = vehicle.battery_energy(capacity, v["series"] * v["cells"], o.cell_voltage, o.soc_window)
-    specific = vehicle.battery_energy(v["capacity"], v["cells"], o.cell_voltage, o.soc_window) / v["battery_mass"]
-    battery_only = vehicle.battery_endurance(specific * source_mass, hover, o.battery_reserve)
-    generator = ops.hard_min(ops.hard_min(bus * v["generator_current"], v["generator_power"]),
-                         o.conversion_efficiency * v["engine_power"])
-    battery_current = v["c_rate"] * capacity / 3600.0  # C rate x capacity in A
+        fuel_per_joule = vehicle.fuel_flow(1.0, v["bsfc"], o.conversion_efficiency)
+        endurance = vehicle.hover_endurance(m_to, usable_fuel, n, thrusts, powers, fuel_per_joule, corner)
+    energy = vehicle.battery_energy(vehicle.pack_energy(capacity, v["series"] * v["cells"], o.cell_voltage), o.soc_window)
+    pack = vehicle.battery_energy(vehicle.pack_energy(v["capacity"], v["cells"], o.cell_voltage), o.soc_window)
+    battery_only = vehicle.battery_endurance(pack / v["battery_mass"] * source_mass, hover, o.battery_reserve)
+    generator = (bus * v["generator_current"], v["generator_power"], o.conversion_efficiency * v["engine_power"])
+    battery_power = v["c_rate"] * capacity / 3600.0 * bus  # C rate x capacity in A, times the bus voltage
     held = v["series"] * v["cells"] * o.held_cell_voltage
     source = {k: v[f"generator_{k}"] for k in SOURCE_LINE}
     generator_speed = vehicle.generator_speed_for_voltage(source, held, hover / held)
     gear = generator_speed / v["engine_speed"]
     max_thrust = n * thrusts[2]
     known = v["propulsor_known"] * v["battery_known"] * v["engine_known"] * v["generator_known"]
+    thermal = v["generator_continuous_current"] * bus
+    engine = o.engine_continuous_fraction * o.conversion_efficiency * v["engine_power"]
     slacks = {
         "catalogue_figures": known,  # 1, or NaN (violated) if a part lacks a figure
         "hover": max_thrust / weight - 1.0,
@@ -402,11 +430,11 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions) -> tuple[dict[str,
         "esc_current": v["esc_current"] * bus * n / peak - 1.0,
         "generator_speed_low": gear / (o.gear_ratio_min * (1.0 - o.speed_tolerance)) - 1.0,
         "generator_speed_high": 1.0 - gear / (o.gear_ratio_max * (1.0 + o.speed_tolerance)),
-        "generator_thermal": v["generator_continuous_current"] * bus / sustained - 1.0,
-        "engine_power": o.engine_continuous_fraction * o.conversion_efficiency * v["engine_power"] / sustained - 1.0,
-        "battery_current": (battery_current * bus + generator) / peak - 1.0,
+        "generator_thermal": (thermal / climb - 1.0, thermal / cruise - 1.0),  # sustains max(climb, cruise)
+        "engine_power": (engine / climb - 1.0, engine / cruise - 1.0),
+        "battery_current": tuple((battery_power + g) / peak - 1.0 for g in generator),  # with min(generator limits)
         "landing_reserve": energy / (hover * o.landing_time) - 1.0 if o.landing_time > 0 else 0.0 * hover + 1.0,
-        "landing_current": battery_current * bus / hover - 1.0,
+        "landing_current": battery_power / hover - 1.0,
     }
     if o.min_endurance > 0:
         slacks["min_endurance"] = endurance / o.min_endurance - 1.0
@@ -418,6 +446,16 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions) -> tuple[dict[str,
         "battery_energy": energy, "cost": cost, "priced_parts": priced, "generator_speed": generator_speed,
     }
     return figures, slacks
+
+
+def slack_value(slack: Any) -> Any:
+    """The slack of a constraint of :func:`candidate_figures`: the minimum of a tuple of margins."""
+    return functools.reduce(ops.hard_min, slack) if isinstance(slack, tuple) else slack
+
+
+def slack_margins(slacks: Mapping[str, Any]) -> list[Any]:
+    """Every margin of :func:`candidate_figures`' slacks, tuples unpacked: the constraints of an NLP."""
+    return [m for s in slacks.values() for m in (s if isinstance(s, tuple) else (s,))]
 
 
 @dataclass(frozen=True)
@@ -473,7 +511,7 @@ def evaluate_block(block: Block, options: SizingOptions,
         flat = {k: np.broadcast_to(np.asarray(x, dtype=float), _shape(block)).reshape(-1) for k, x in keep.items()}
         matrix = np.empty((len(slacks), block.size))
         for i, s in enumerate(slacks.values()):
-            matrix[i] = np.broadcast_to(s, _shape(block)).reshape(-1)
+            matrix[i] = np.broadcast_to(slack_value(s), _shape(block)).reshape(-1)
     return flat, matrix
 
 
@@ -540,5 +578,6 @@ def design(space: SizingSpace, options: SizingOptions, index: int) -> Design:
 __all__ = [
     "design",
     "SizingOptions", "SizingSpace", "Axis", "Block", "PART_COLUMNS", "part_fields", "prepared_fields",
-    "constraint_names", "candidate_figures", "blocks", "evaluate_block", "failure", "evaluate",
+    "constraint_names", "part_masses", "POWER_SOURCE", "candidate_figures", "slack_value", "slack_margins",
+    "blocks", "evaluate_block", "failure", "evaluate",
 ]

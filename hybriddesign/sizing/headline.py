@@ -33,11 +33,12 @@ from typing import Any, Mapping
 import numpy as np
 
 from hybriddesign.models import vehicle
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.params import Params, quantity, to_si
-from hybriddesign.models.propulsor import air_density, momentum_hover_power
+from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import Catalogue, CatalogueError, load_catalogue
 from hybriddesign.sizing.design import Design
-from hybriddesign.sizing.evaluate import SizingOptions, SizingSpace, design, prepared_fields
+from hybriddesign.sizing.evaluate import SizingOptions, SizingSpace, design, part_masses, prepared_fields
 
 _OPTIONS = SizingOptions()  # the sizing defaults the headline defaults share (one source)
 _SIZING_DOC = "same default as SizingOptions"
@@ -133,25 +134,11 @@ class HeadlineDesign(Params):
         return self.fuel > 0
 
 
-def rotor_power(d: HeadlineDesign, thrust: Any, curve: Mapping[str, Any] | None) -> Any:
-    """Electrical input power of one rotor at ``thrust`` N, W.
-
-    From the catalogue test curve (:func:`vehicle.curve_power`) when a propulsor is
-    named, else momentum theory (sec. 3.9) with the default figure of merit and drive
-    efficiency.
-    """
-    rho = air_density(d.altitude)
-    if curve is not None:
-        r = rho / air_density(0.0)  # fixed-rpm curve: thrust and power scale with density
-        return vehicle.curve_power(thrust, tuple(r * t for t in curve["thrusts"]), tuple(r * p for p in curve["powers"]))
-    return momentum_hover_power(thrust, diameter(d), rho, d.figure_of_merit) / d.drive_efficiency
-
-
 def diameter(d: HeadlineDesign) -> float:
     """Propeller diameter, m: given, or from the default hover disc loading ``T / A``."""
     if d.prop_diameter > 0:
         return d.prop_diameter
-    thrust = d.takeoff_mass * vehicle.GRAVITY / d.rotors
+    thrust = vehicle.thrust_per_rotor(d.takeoff_mass, d.rotors)
     return math.sqrt(4.0 * thrust / (math.pi * d.disc_loading))
 
 
@@ -161,10 +148,9 @@ def battery_mass(d: HeadlineDesign) -> float:
 
 
 def mass_breakdown(d: HeadlineDesign, curve: Mapping[str, Any] | None) -> dict[str, float]:
-    """The masses eq. 3.3 sums, kg: frame, propulsors, avionics, power source, payload."""
+    """The masses eq. 3.3 sums, kg (:func:`vehicle.mass_closure` at the declared take-off mass)."""
     each = curve["mass"] if curve is not None else d.propulsor_specific_mass * diameter(d) ** 2
-    return {
-        "frame": d.frame_base_mass + d.frame_fraction * d.takeoff_mass,
+    parts = {
         "propulsors": d.rotors * each,
         "avionics": d.avionics_mass,
         "engine_generator": d.unit_specific_mass * d.generator_continuous,
@@ -174,6 +160,7 @@ def mass_breakdown(d: HeadlineDesign, curve: Mapping[str, Any] | None) -> dict[s
         "battery": battery_mass(d),
         "payload": d.payload,
     }
+    return vehicle.mass_closure(parts, d.frame_base_mass, d.frame_fraction, take_off=d.takeoff_mass)[1]
 
 
 def evaluate_headline(d: HeadlineDesign, curve: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -186,17 +173,19 @@ def evaluate_headline(d: HeadlineDesign, curve: Mapping[str, Any] | None = None)
     (take-off mass over the sum of the listed masses), ``landing_reserve`` (hybrid:
     battery energy for ``landing_time`` of hover).
     """
-    n, m0 = d.rotors, d.takeoff_mass
+    n, m0, rho = d.rotors, d.takeoff_mass, air_density(d.altitude)
+    test = (curve["thrusts"], curve["powers"]) if curve is not None else None
 
-    def power(mass):
-        return n * rotor_power(d, vehicle.thrust_per_rotor(mass, n), curve)
+    def power(mass):  # electrical, all rotors, W: the test curve, else momentum theory with d's efficiencies
+        thrust = vehicle.thrust_per_rotor(mass, n)
+        return n * vehicle.propulsor_power(thrust, rho, test, diameter(d), d.figure_of_merit, d.drive_efficiency)
 
     hover = float(power(m0))
     masses = mass_breakdown(d, curve)
-    energy = d.battery * d.soc_window  # usable, J
+    energy = vehicle.battery_energy(d.battery, d.soc_window)  # usable, J
     slacks: dict[str, float] = {}
-    if curve is not None:
-        slacks["hover"] = n * curve["thrusts"][2] * air_density(d.altitude) / air_density(0.0) / (m0 * vehicle.GRAVITY) - 1
+    if test is not None:
+        slacks["hover"] = n * vehicle.density_scaled_curve(*test, rho)[0][2] / (m0 * GRAVITY) - 1
     source = d.generator_continuous if d.hybrid else d.battery_c_rate * d.battery / 3600.0
     slacks["hover_power"] = source / hover - 1.0
     slacks["mass_closure"] = m0 / sum(masses.values()) - 1.0
@@ -248,20 +237,16 @@ def catalogue_space(catalogue: Catalogue, choice: Mapping[str, Any]) -> SizingSp
 def catalogue_breakdown(space: SizingSpace, found: Design, o: SizingOptions) -> tuple[dict[str, float], dict[str, float]]:
     """Mass terms of eq. 3.3 (kg) and sustainable powers (W) of a one-candidate space.
 
-    The masses are those :func:`~hybriddesign.sizing.evaluate.candidate_figures` sums
-    (their total is the design's take-off mass); the powers are what the parts can
+    The masses are those :func:`~hybriddesign.sizing.evaluate.candidate_figures` closes
+    (:func:`~hybriddesign.sizing.evaluate.part_masses`; their total is the design's
+    take-off mass); the powers are what the parts can
     give: generator continuous (current x bus voltage), engine continuous electrical
     (``engine_continuous_fraction x conversion_efficiency x max power``) and the
     battery at its C rate.
     """
     v = {k: float(np.ravel(a)[0]) for axis in space.axes for k, a in prepared_fields(axis, o).items()}
-    m_to, bus = found.figures["take_off_mass"], found.figures["bus_voltage"]
-    masses = {
-        "frame": o.frame_base_mass + o.frame_fraction * m_to, "propulsors": found.rotors * v["prop_mass"],
-        "avionics": o.avionics_mass, "engine": v["engine_mass"], "generator": v["generator_mass"],
-        "power_unit": o.power_unit_mass, "fuel": found.fuel_mass, "fuel_system": o.fuel_system_fraction * found.fuel_mass,
-        "battery": found.battery_series * found.battery_parallel * v["battery_mass"], "payload": found.payload,
-    }
+    bus = found.figures["bus_voltage"]
+    _, masses = vehicle.mass_closure(part_masses(v, o), o.frame_base_mass, o.frame_fraction)
     powers = {
         "generator_continuous": v["generator_continuous_current"] * bus,
         "engine_continuous": o.engine_continuous_fraction * o.conversion_efficiency * v["engine_power"],
@@ -405,7 +390,7 @@ def _known_keys(table: Mapping[str, Any], known: Any, where: str, what: str) -> 
 
 
 __all__ = [
-    "DesignError", "HeadlineDesign", "rotor_power", "diameter", "battery_mass", "mass_breakdown", "evaluate_headline",
+    "DesignError", "HeadlineDesign", "diameter", "battery_mass", "mass_breakdown", "evaluate_headline",
     "propulsor_curve", "catalogue_space", "catalogue_breakdown", "evaluate_catalogue", "read_design",
     "evaluate_design", "evaluate_file", "to_json",
 ]

@@ -18,10 +18,7 @@
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import dataclasses
-import os
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -31,10 +28,11 @@ import casadi as ca
 import numpy as np
 import pandas as pd
 
+from hybriddesign.optim.silence import silenced
 from hybriddesign.sizing.design import Design
 from hybriddesign.sizing.evaluate import (
     COUNT_AXES, PART_AXES, Axis, Block, SizingOptions, SizingSpace, blocks, candidate_figures,
-    constraint_names, design, evaluate_block, failure, prepared_fields,
+    constraint_names, design, evaluate_block, failure, prepared_fields, slack_margins,
 )
 
 # objective name -> +1 to maximise, -1 to minimise
@@ -42,9 +40,9 @@ OBJECTIVES: dict[str, int] = {
     "endurance": 1, "battery_only_endurance": 1, "payload": 1, "fuel_mass": -1,
     "take_off_mass": -1, "cost": -1, "hover_power": -1,
 }
-_LIBC = ctypes.CDLL(None)
 _TRACE = 1e-9  # weight of the mean part in the one-hot blends
 _MARGIN = 1e-6  # slack the mixed-integer solution keeps, so it is feasible after solver tolerances
+_CORNER = 0.01  # relative width of the rounded corners of the NLP's physics (candidate_figures)
 _AXIS_FIELDS = {"payload": "payload", "fuel_mass": "fuel"}  # objectives that are choices, not figures
 
 
@@ -166,7 +164,7 @@ class _Problem:
     picks: dict = dataclasses.field(default_factory=dict)  # axis name -> its variable(s)
     choices: list = dataclasses.field(default_factory=list)  # one-hot sums (== 1)
     groups: list = dataclasses.field(default_factory=list)  # variable indices of each one-hot vector (SOS1)
-    slacks: dict = dataclasses.field(default_factory=dict)  # constraint name -> expression (>= margin)
+    margins: list = dataclasses.field(default_factory=list)  # smooth constraint expressions (>= margin)
     objective: Any = None
 
     def add(self, name: str, n: int, lower: float, upper: float, start: Sequence[float], discrete: bool) -> ca.SX:
@@ -221,7 +219,8 @@ def _formulate(space: SizingSpace, options: SizingOptions, objective: str, start
             continue
         x0 = [hi if first is None else min(max(first, lo), hi)]
         v[field] = pb.add(axis.name, 1, lo, hi, x0, axis.name in COUNT_AXES)
-    figures, pb.slacks = candidate_figures(v, options)
+    figures, slacks = candidate_figures(v, options, corner=_CORNER)
+    pb.margins = slack_margins(slacks)
     pb.objective = {"payload": v["payload"], "fuel_mass": v["fuel"]}.get(objective, figures.get(objective))
     return pb
 
@@ -265,16 +264,16 @@ def mixed_integer_search(
     pb = _formulate(space, options, objective, start)
     x, x0 = pb.x, pb.start
     scale = abs(float(ca.substitute(ca.SX(pb.objective), x, ca.DM(x0)))) or 1.0
-    g = ca.vertcat(*pb.choices, *pb.slacks.values())
-    lbg = [1.0] * len(pb.choices) + [_MARGIN] * len(pb.slacks)
-    ubg = [1.0] * len(pb.choices) + [ca.inf] * len(pb.slacks)
+    g = ca.vertcat(*pb.choices, *pb.margins)
+    lbg = [1.0] * len(pb.choices) + [_MARGIN] * len(pb.margins)
+    ubg = [1.0] * len(pb.choices) + [ca.inf] * len(pb.margins)
     nlp = {"x": x, "f": -sense * pb.objective / scale, "g": g}
     opts = {"discrete": pb.discrete, "sos1_groups": pb.groups, "print_time": False, "bonmin.print_level": 0,
             "bonmin.sb": "yes", "bonmin.num_resolve_at_root": 10, "bonmin.num_resolve_at_node": 3}
     opts.update(solver_options or {})
     solver = ca.nlpsol("sizing", "bonmin", nlp, opts)
     try:
-        with contextlib.nullcontext() if verbose else _silenced_output():
+        with contextlib.nullcontext() if verbose else silenced():
             sol = solver(x0=x0, lbx=pb.lower, ubx=pb.upper, lbg=lbg, ubg=ubg)
     except RuntimeError as exc:  # bonmin aborts (e.g. a NaN in a relaxation) are reported, not raised
         return failed(f"bonmin error: {str(exc).splitlines()[-1]}")
@@ -371,28 +370,6 @@ def _complete_rows(space: SizingSpace, options: SizingOptions, objective: str) -
             return space, axis.name
         keep[axis.name] = rows
     return space.subset(**keep), None
-
-
-@contextlib.contextmanager
-def _silenced_output():
-    """Send the process' C-level standard output and error to the null device for a while.
-
-    Bonmin prints its node log from C whatever its log levels, and CasADi warns on
-    stderr about each NaN met in a relaxation, which ipopt then steps back from.
-    """
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            os.dup2(null.fileno(), 2)
-            yield
-    finally:
-        _LIBC.fflush(None)  # C-buffered output still goes to the null device
-        for fd, copy in zip((1, 2), saved):
-            os.dup2(copy, fd)
-            os.close(copy)
 
 
 def _decode(space: SizingSpace, options: SizingOptions, picks: Mapping[str, Any], x: ca.SX, xs: np.ndarray) -> Design:
