@@ -6,6 +6,7 @@ import shutil
 import pandas as pd
 import pytest
 
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.sizing.catalogue import DATA_DIR, SCHEMA, CatalogueError, load_catalogue
 
 TARGETS = {"engines": 10, "generators": 10, "batteries": 15, "propulsors": 60, "converters": 3}
@@ -73,7 +74,7 @@ def test_propulsor_curves_increase_and_span_17_to_35_inch(cat):
 
 def test_transcription_typos_were_resolved(cat):
     fixed = cat.get("propulsors", "KDE8218XF-120 + KDE-CF305-DP @ 38.5 V")
-    assert fixed.thrust_75pct_n == pytest.approx(9870 * 9.80665e-3, abs=1e-3)
+    assert fixed.thrust_75pct_n == pytest.approx(9870e-3 * GRAVITY, abs=1e-3)
     assert cat.get("propulsors", "T-Motor MN5208-KV340 + T-Motor P17x5.8 @ 24 V").input_power_75pct_w == 349.4
     assert "KDE7215XF-135 + KDE-CF275-DP @ 38.5 V" not in cat.names("propulsors")
 
@@ -81,8 +82,8 @@ def test_transcription_typos_were_resolved(cat):
 def test_tmotor_18_inch_sets_from_the_maker_tables(cat):
     """T-Motor MN5008 KV340 + P18x6.1 at 22.2 V: 1541 g / 162 W at 50 %, 4215 g / 754 W at 100 %."""
     row = cat.get("propulsors", "T-Motor MN5008-KV340 + T-Motor P18x6.1 @ 22.2 V")
-    assert row.thrust_50pct_n == pytest.approx(1541 * 9.80665e-3, abs=1e-3) and row.input_power_50pct_w == 162
-    assert row.thrust_100pct_n == pytest.approx(4215 * 9.80665e-3, abs=1e-3) and row.input_power_100pct_w == 754
+    assert row.thrust_50pct_n == pytest.approx(1541e-3 * GRAVITY, abs=1e-3) and row.input_power_50pct_w == 162
+    assert row.thrust_100pct_n == pytest.approx(4215e-3 * GRAVITY, abs=1e-3) and row.input_power_100pct_w == 754
     assert row.mass_kg == pytest.approx(0.135 + 0.0315) and row.reliability == "C"
     assert "max_current_a: current at the 100 % test point" in row.derived
 

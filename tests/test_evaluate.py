@@ -8,6 +8,7 @@ from hypothesis import given, settings, strategies as st
 
 from hybriddesign.cli import main
 from hybriddesign.models import vehicle
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.params import to_si
 from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import load_catalogue
@@ -25,7 +26,7 @@ KEYS = {"endurance_min", "hover_power_w", "feasible", "failing", "slacks", "take
 def momentum_power(d, mass):
     """Hover power of a headline design by actuator-disc theory, W (the documented default)."""
     area = math.pi * d.prop_diameter ** 2 / 4
-    thrust = mass * vehicle.GRAVITY / d.rotors
+    thrust = mass * GRAVITY / d.rotors
     return d.rotors * thrust ** 1.5 / math.sqrt(2 * air_density(0.0) * area) / (d.figure_of_merit * d.drive_efficiency)
 
 
@@ -74,7 +75,7 @@ def test_design_that_cannot_hover_is_infeasible_not_an_error():
     r = evaluate_design({"design": {"rotors": 4, "takeoff_mass_kg": 20.0, "propulsor": name, "battery_wh": 444}})
     assert r["feasible"] is False and r["failing"] == "hover" and r["slacks"]["hover"] < 0
     row = load_catalogue().get("propulsors", name)
-    assert r["slacks"]["hover"] == pytest.approx(4 * row["thrust_100pct_n"] / (20.0 * vehicle.GRAVITY) - 1)
+    assert r["slacks"]["hover"] == pytest.approx(4 * row["thrust_100pct_n"] / (20.0 * GRAVITY) - 1)
 
 
 def test_catalogue_form_is_the_sizing_evaluation():
@@ -177,7 +178,7 @@ def test_battery_only_by_catalogue_names():
     assert r["prop_diameter_in"] == prop["prop_diameter_in"]
     thrusts = tuple(float(prop[f"thrust_{p}pct_n"]) for p in (50, 75, 100))
     powers = tuple(float(prop[f"input_power_{p}pct_w"]) for p in (50, 75, 100))
-    hover = 6 * vehicle.curve_power(14.0 * vehicle.GRAVITY / 6, thrusts, powers)
+    hover = 6 * vehicle.curve_power(14.0 * GRAVITY / 6, thrusts, powers)
     assert r["hover_power_w"] == pytest.approx(hover, rel=1e-12)
     usable = to_si(2 * pack["energy_wh"], "wh") * 0.8 * (1 - 0.2)
     assert r["endurance_min"] * 60 == pytest.approx(usable / hover, rel=1e-12)

@@ -12,6 +12,7 @@ from scipy.integrate import solve_ivp
 
 from hybriddesign import presets
 from hybriddesign.models import rectifier, vehicle
+from hybriddesign.models.constants import GRAVITY as G
 from hybriddesign.models.propulsor import air_density, momentum_hover_power
 from hybriddesign.sizing.evaluate import (
     SizingOptions, SizingSpace, blocks, candidate_figures, constraint_names, design, evaluate,
@@ -22,8 +23,6 @@ from hybriddesign.sizing.optimise import (
     MixedIntegerResult, coarse_screen, exhaustive_search, mixed_integer_search, pareto_front, pareto_mask, pareto_search,
     warm_started_search,
 )
-
-G = vehicle.GRAVITY
 
 # A few real rows (KDE Direct test tables and the thesis hardware, as in the catalogue).
 PROPULSORS = pd.DataFrame({

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from hybriddesign.models import vehicle
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.params import from_si
 from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import load_catalogue
@@ -77,7 +77,7 @@ def test_headline_defaults_come_from_table32_and_the_catalogue():
     ratios, loading = [], []
     for diameter, (t50, p50, _, _) in kind.THESIS_TABLE_3_2.items():
         area = math.pi * (diameter * 0.0254) ** 2 / 4
-        thrust = t50 * vehicle.GRAVITY / 4
+        thrust = t50 * GRAVITY / 4
         ideal = thrust ** 1.5 / math.sqrt(2 * air_density(0.0) * area)
         ratios.append(ideal / (p50 / 4))
         loading.append(thrust / area)

@@ -2,30 +2,37 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-# Derived figures: name -> (unit at the edges, SI factor). Endurance is reported in minutes.
-FIGURE_UNITS: dict[str, tuple[str, float]] = {
-    "take_off_mass": ("kg", 1.0),
-    "hover_power": ("w", 1.0),
-    "climb_power": ("w", 1.0),
-    "cruise_power": ("w", 1.0),
-    "peak_power": ("w", 1.0),
-    "bus_voltage": ("v", 1.0),
-    "endurance": ("min", 60.0),
-    "battery_only_endurance": ("min", 60.0),
-    "battery_energy": ("wh", 3600.0),
-    "cost": ("usd", 1.0),
-    "priced_parts": ("count", 1.0),
-    "generator_speed": ("rpm", math.pi / 30.0),
+from hybriddesign.models.params import from_si
+
+# Derived figures: name -> unit at the edges (a params.UNITS key, or one of _EXTRA_UNITS).
+FIGURE_UNITS: dict[str, str] = {
+    "take_off_mass": "kg",
+    "hover_power": "w",
+    "climb_power": "w",
+    "cruise_power": "w",
+    "peak_power": "w",
+    "bus_voltage": "v",
+    "endurance": "min",
+    "battery_only_endurance": "min",
+    "battery_energy": "wh",
+    "cost": "usd",
+    "priced_parts": "count",
+    "generator_speed": "rpm",
 }
+_EXTRA_UNITS = {"min": 60.0, "usd": 1.0}  # edge units params.UNITS lacks: SI factor (s per min; USD as is)
+
+
+def edge_value(value: Any, unit: str) -> Any:
+    """An SI value in the edge ``unit``: :func:`params.from_si`, or minutes and US dollars."""
+    return value / _EXTRA_UNITS[unit] if unit in _EXTRA_UNITS else from_si(value, unit)
 
 
 def figure_column(name: str) -> str:
     """Edge name of a figure: ``endurance`` -> ``endurance_min``; a count keeps its name."""
-    unit = FIGURE_UNITS[name][0]
+    unit = FIGURE_UNITS[name]
     return name if unit == "count" else f"{name}_{unit}"
 
 
@@ -67,7 +74,7 @@ class Design:
             "fuel_mass_kg": self.fuel_mass, "payload_kg": self.payload,
         }
         for name, value in self.figures.items():
-            out[figure_column(name)] = float(value) / FIGURE_UNITS[name][1]
+            out[figure_column(name)] = edge_value(float(value), FIGURE_UNITS[name])
         out["feasible"] = self.feasible
         out["failing"] = self.failing
         out.update({f"slack_{k}": float(v) for k, v in self.slacks.items()})

@@ -20,10 +20,11 @@ import pandas as pd
 import pydantic
 
 from hybriddesign.models import vehicle
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.params import to_si
 from hybriddesign.report.plots import axis_label, label_from_name, new_figure
 from hybriddesign.sizing.catalogue import load_catalogue
-from hybriddesign.sizing.design import FIGURE_UNITS
+from hybriddesign.sizing.design import FIGURE_UNITS, edge_value
 from hybriddesign.sizing.evaluate import PART_AXES, SizingOptions, SizingSpace, prepared_fields
 from hybriddesign.sizing.headline import TABLES, catalogue_breakdown
 from hybriddesign.sizing.optimise import OBJECTIVES, exhaustive_search, pareto_search, warm_started_search
@@ -291,19 +292,19 @@ def _tradeoff_figure(table: pd.DataFrame) -> Any:
     return fig
 
 
-EDGE_UNITS = {**FIGURE_UNITS, "fuel_mass": ("kg", 1.0), "payload": ("kg", 1.0)}  # objective -> (unit, SI factor)
+EDGE_UNITS = {**FIGURE_UNITS, "fuel_mass": "kg", "payload": "kg"}  # objective -> edge unit
 
 
 def edge_name(objective: str) -> str:
     """Column name of an objective in edge units: ``endurance`` -> ``endurance_min``."""
-    return f"{objective}_{EDGE_UNITS[objective][0]}" if objective in EDGE_UNITS else objective
+    return f"{objective}_{EDGE_UNITS[objective]}" if objective in EDGE_UNITS else objective
 
 
 def edge_columns(front: pd.DataFrame) -> pd.DataFrame:
     """A front's SI objective columns in edge units (``endurance`` s -> ``endurance_min``)."""
     out = front.copy()
     for name in [c for c in front.columns if c in EDGE_UNITS]:
-        out[edge_name(name)] = out.pop(name) / EDGE_UNITS[name][1]
+        out[edge_name(name)] = edge_value(out.pop(name), EDGE_UNITS[name])
     return out
 
 
@@ -393,14 +394,14 @@ def reproduce_table32(propulsors: pd.DataFrame, opt: Table32Options) -> pd.DataF
         for name, n in CONFIGURATIONS.items():
             k = n / 4  # the table's hex columns are 1.5 x quad
             for throttle, thrust_kg, power_w in ((50, t50 * k, p50 * k), (75, t75 * k, p75 * k)):
-                per_motor = thrust_kg * vehicle.GRAVITY / n
+                per_motor = thrust_kg * GRAVITY / n
                 model = n * float(np.mean(power_at_thrust(rows, per_motor, diameter, opt.diameter_correction)))
                 out.append({
                     "diameter_in": diameter, "configuration": name, "throttle_pct": throttle,
                     "thesis_thrust_kg": thrust_kg, "thesis_power_w": power_w, "catalogue_power_w": model,
                     "error_pct": 100.0 * (model / power_w - 1.0), "rows": len(rows),
                     "row_diameters_in": " ".join(f"{d:g}" for d in sorted(set(rows["prop_diameter_in"]))),
-                    "rows_mean_thrust_kg": n * rows[f"thrust_{throttle}pct_n"].mean() / vehicle.GRAVITY,
+                    "rows_mean_thrust_kg": n * rows[f"thrust_{throttle}pct_n"].mean() / GRAVITY,
                     "rows_mean_power_w": n * rows[f"input_power_{throttle}pct_w"].mean(),
                 })
     table = pd.DataFrame(out)
