@@ -19,8 +19,9 @@ import numpy as np
 
 from benchmarks.machine import describe, table
 from hybriddesign.sizing.catalogue import load_catalogue
-from hybriddesign.sizing.evaluate import SizingOptions, SizingSpace
+from hybriddesign.sizing.evaluate import SizingOptions
 from hybriddesign.sizing.optimise import exhaustive_search, mixed_integer_search, warm_started_search
+from hybriddesign.sizing.space import SizingSpace
 
 
 def problem(fuel_points: int, payload: float) -> SizingSpace:

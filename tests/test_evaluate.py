@@ -4,7 +4,8 @@ import json
 import math
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hybriddesign.cli import main
 from hybriddesign.models import vehicle

@@ -14,15 +14,16 @@ from hybriddesign import presets
 from hybriddesign.models import rectifier, vehicle
 from hybriddesign.models.constants import GRAVITY as G
 from hybriddesign.models.propulsor import air_density, momentum_hover_power
-from hybriddesign.sizing.evaluate import (
-    SizingOptions, SizingSpace, blocks, candidate_figures, constraint_names, design, evaluate,
-    evaluate_block, prepared_fields, slack_margins,
-)
 from hybriddesign.sizing import optimise
-from hybriddesign.sizing.optimise import (
-    MixedIntegerResult, coarse_screen, exhaustive_search, mixed_integer_search, pareto_front, pareto_mask, pareto_search,
-    warm_started_search,
+from hybriddesign.sizing.evaluate import (
+    SizingOptions, blocks, candidate_figures, constraint_names, design, evaluate, evaluate_block, prepared_fields,
+    slack_margins,
 )
+from hybriddesign.sizing.optimise import (
+    MixedIntegerResult, coarse_screen, exhaustive_search, mixed_integer_search, pareto_front, pareto_mask,
+    pareto_search, warm_started_search,
+)
+from hybriddesign.sizing.space import SizingSpace
 
 # A few real rows (KDE Direct test tables and the thesis hardware, as in the catalogue).
 PROPULSORS = pd.DataFrame({

@@ -9,7 +9,8 @@ import pytest
 from hybriddesign.models import vehicle
 from hybriddesign.models.ops import count_nonsmooth
 from hybriddesign.sizing import optimise
-from hybriddesign.sizing.evaluate import SizingSpace, candidate_figures, slack_margins, slack_value
+from hybriddesign.sizing.evaluate import candidate_figures, slack_margins, slack_value
+from hybriddesign.sizing.space import SizingSpace
 from tests.test_sizing import OPTIONS, TABLES, single
 
 CURVE = ((74.727, 135.528, 214.864), (981.0, 2573.0, 4880.0))  # KDE8218-CF305-46V

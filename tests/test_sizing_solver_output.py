@@ -6,8 +6,8 @@ import sys
 import numpy as np
 
 from hybriddesign.optim.silence import silenced
-from hybriddesign.sizing.evaluate import SizingSpace
 from hybriddesign.sizing.optimise import mixed_integer_search
+from hybriddesign.sizing.space import SizingSpace
 from tests.test_sizing import OPTIONS, TABLES
 
 

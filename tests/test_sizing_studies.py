@@ -11,9 +11,10 @@ from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.params import from_si
 from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import load_catalogue
-from hybriddesign.sizing.evaluate import SizingOptions, SizingSpace
+from hybriddesign.sizing.evaluate import SizingOptions
 from hybriddesign.sizing.headline import HeadlineDesign
 from hybriddesign.sizing.optimise import exhaustive_search, pareto_mask
+from hybriddesign.sizing.space import SizingSpace
 from hybriddesign.studies import config as cfg
 from hybriddesign.studies.kinds import sizing as kind
 from hybriddesign.studies.registry import RunContext, Study

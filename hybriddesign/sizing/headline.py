@@ -38,7 +38,8 @@ from hybriddesign.models.params import Params, quantity, to_si
 from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import Catalogue, CatalogueError, load_catalogue
 from hybriddesign.sizing.design import Design
-from hybriddesign.sizing.evaluate import SizingOptions, SizingSpace, design, part_masses, prepared_fields
+from hybriddesign.sizing.evaluate import SizingOptions, design, part_masses, prepared_fields
+from hybriddesign.sizing.space import SizingSpace
 
 _OPTIONS = SizingOptions()  # the sizing defaults the headline defaults share (one source)
 _SIZING_DOC = "same default as SizingOptions"

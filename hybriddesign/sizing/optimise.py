@@ -1,4 +1,4 @@
-"""Optimisers over a :class:`~hybriddesign.sizing.evaluate.SizingSpace`.
+"""Optimisers over a :class:`~hybriddesign.sizing.space.SizingSpace`.
 
 - :func:`exhaustive_search`: every candidate of the cross product, vectorised in
   blocks on worker threads (numpy releases the GIL), with the count of candidates
@@ -31,9 +31,10 @@ import pandas as pd
 from hybriddesign.optim.silence import silenced
 from hybriddesign.sizing.design import Design
 from hybriddesign.sizing.evaluate import (
-    COUNT_AXES, PART_AXES, Axis, Block, SizingOptions, SizingSpace, blocks, candidate_figures,
-    constraint_names, design, evaluate_block, failure, prepared_fields, slack_margins,
+    Block, SizingOptions, blocks, candidate_figures, constraint_names, design, evaluate_block, failure, prepared_fields,
+    slack_margins,
 )
+from hybriddesign.sizing.space import COUNT_AXES, PART_AXES, Axis, SizingSpace
 
 # objective name -> +1 to maximise, -1 to minimise
 OBJECTIVES: dict[str, int] = {

@@ -25,9 +25,10 @@ from hybriddesign.models.params import to_si
 from hybriddesign.report.plots import axis_label, label_from_name, new_figure
 from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.design import FIGURE_UNITS, edge_value
-from hybriddesign.sizing.evaluate import PART_AXES, SizingOptions, SizingSpace, prepared_fields
+from hybriddesign.sizing.evaluate import SizingOptions, prepared_fields
 from hybriddesign.sizing.headline import TABLES, catalogue_breakdown
 from hybriddesign.sizing.optimise import OBJECTIVES, exhaustive_search, pareto_search, warm_started_search
+from hybriddesign.sizing.space import PART_AXES, SizingSpace
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
 
 # Thesis table 3.2 (l. 822-829): diameter in -> quad thrust kg / input power W at 50 % and 75 % throttle.
