@@ -194,7 +194,11 @@ def _start_value(axis, start: Design | None) -> Any:
 
 
 def _formulate(space: SizingSpace, options: SizingOptions, objective: str, start: Design | None) -> _Problem:
-    """One-hot binaries for rows and rotor counts, integers for pack counts, continuous fuel."""
+    """One-hot binaries for rows and rotor counts, integers for pack counts, continuous fuel.
+
+    The physics is :func:`candidate_figures` with its corners rounded (``_CORNER``) and
+    each max or min inside a constraint split into several constraints, so the NLP is smooth.
+    """
     pb = _Problem()
     v: dict[str, Any] = {}
     for axis in space.axes:
@@ -240,7 +244,8 @@ def mixed_integer_search(
     parallel are integers over the range of their axis (``min..max``); the fuel mass
     is continuous between the ends of its axis. The payload axis must hold one value
     (solve once per payload for a payload sweep). Catalogue rows with a missing
-    figure are left out (they cannot be feasible).
+    figure are left out (they cannot be feasible). The NLP is smooth (rounded corners,
+    see ``_formulate``); the design found is re-evaluated with the exact figures.
 
     The relaxation (blended part figures) is nonconvex, so bonmin's branch-and-bound
     gives a local optimum in general and may call a problem with few feasible
