@@ -10,7 +10,8 @@
     hybriddesign evaluate DESIGN.toml [--json]  # endurance of one design (headline specs or catalogue names)
 
 Exit codes: 0 success, 2 bad input (nothing written), 1 a run that failed (or a
-sweep with failed points, unless ``--allow-partial``), 130 interrupted (Ctrl-C),
+sweep with failed points, unless ``--allow-partial``), 3 ``evaluate`` of a design
+that is infeasible (it fails a constraint), 130 interrupted (Ctrl-C),
 143 terminated (SIGTERM). Every error is one line on stderr; ``--debug`` shows
 the traceback instead.
 """
@@ -34,7 +35,7 @@ from rich.table import Table
 
 import hybriddesign
 
-OK, FAILED, BAD_INPUT, INTERRUPTED, TERMINATED = 0, 1, 2, 130, 143
+OK, FAILED, BAD_INPUT, INFEASIBLE, INTERRUPTED, TERMINATED = 0, 1, 2, 3, 130, 143
 SUMMARY_METRICS = 20
 PREVIEW_ROWS = 8
 FAILURES_SHOWN = 20
@@ -132,6 +133,9 @@ def _parser() -> argparse.ArgumentParser:
     cat.add_argument("--limit", type=_count, default=30, help="rows to show (default 30)")
     command("report", _report, "rebuild the report of a finished run").add_argument("run_dir", type=Path)
     evaluate = command("evaluate", _evaluate, "endurance and constraint slacks of one design file")
+    evaluate.description = ("Endurance and constraint margins of one design. Exit status: 0 feasible, 3 infeasible "
+                            "(every failing constraint is listed, worst first; the endurance is shown only with that "
+                            "caveat), 2 a bad design file, 1 an evaluation that failed.")
     evaluate.add_argument("design", type=Path, help="design TOML ([design] table; see examples/designs/)")
     evaluate.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
@@ -408,17 +412,30 @@ def _evaluate(args: argparse.Namespace, out: Console, err: Console) -> int:
     except Exception as exc:  # a model failure, not the file: say what and where
         _say(err, f"{args.design}: evaluation failed: {type(exc).__name__}: {exc}")
         return FAILED
+    for warning in result["warnings"]:
+        _say(err, f"{args.design}: warning: {warning}")
+    status = OK if result["feasible"] else INFEASIBLE
     if args.json:
         _say(out, to_json(result))
-        return OK
+        return status
+    if not result["feasible"]:
+        _say(out, f"{args.design}: INFEASIBLE: fails {', '.join(result['failing'])}; its figures are not achievable")
     shown = _table(f"{args.design} ({result['form']}, {result['aircraft']})", "figure", "value", right=("value",))
     for name, value in result.items():
-        if not isinstance(value, dict) and name not in ("form", "aircraft"):
-            shown.add_row(name, f"{value:.4g}" if isinstance(value, float) else str(value))
+        if not isinstance(value, (dict, list)) and name not in ("form", "aircraft"):
+            text = f"{value:.4g}" if isinstance(value, float) else str(value)
+            caveat = name.startswith(("endurance", "battery_only_endurance")) and not result["feasible"]
+            shown.add_row(name, f"{text} (infeasible design)" if caveat else text)
     for name, value in result["slacks"].items():
-        shown.add_row(f"slack {name}", f"{value:+.3f}")
+        shown.add_row(f"margin {name}", f"{100 * value:+.1f} %")
     out.print(shown)
-    return OK
+    if not result["feasible"]:
+        failing = _table("failing constraints, worst first (margin: relative, of the limit)", "constraint", "margin",
+                         right=("margin",))
+        for name in result["failing"]:
+            failing.add_row(name, f"{100 * result['slacks'][name]:+.1f} %")
+        out.print(failing)
+    return status
 
 
 if __name__ == "__main__":

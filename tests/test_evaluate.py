@@ -16,12 +16,13 @@ from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.evaluate import SizingOptions, design
 from hybriddesign.sizing.headline import (
-    DesignError, HeadlineDesign, catalogue_space, evaluate_design, evaluate_file, evaluate_headline,
+    DesignError, HeadlineDesign, catalogue_space, evaluate_design, evaluate_file, evaluate_headline, failing,
 )
 
 DESIGNS = Path(__file__).resolve().parent.parent / "examples" / "designs"  # the suite runs from any folder
 HYBRID = str(DESIGNS / "hybrid_hexa_headline.toml")
 BATTERY = str(DESIGNS / "battery_hexa_headline.toml")
+INFEASIBLE = str(DESIGNS / "hybrid_hexa_infeasible.toml")
 CATALOGUE = str(DESIGNS / "hybrid_hexa_catalogue.toml")
 BATTERY_CATALOGUE = str(DESIGNS / "battery_hexa_catalogue.toml")
 KEYS = {"endurance_min", "hover_power_w", "feasible", "failing", "slacks", "take_off_mass_kg", "mass_breakdown"}
@@ -39,16 +40,18 @@ def test_hybrid_headline_matches_the_closed_form_burn_off():
                                   "prop_diameter_in": 28, "battery_wh": 444, "bsfc_g_per_kwh": 600})
     r = evaluate_headline(d)
     assert KEYS | {"fuel_flow_kg_per_h"} <= set(r)
-    p0 = momentum_power(d, 20.0)
+    m = r["take_off_mass_kg"]  # the flown mass: what the items close to (eq. 3.3)
+    assert m == pytest.approx(sum(r["mass_breakdown"].values()), rel=1e-12) and r["max_take_off_mass_kg"] == 20.0
+    p0 = momentum_power(d, m)
     assert r["hover_power_w"] == pytest.approx(p0, rel=1e-12)
     assert r["fuel_flow_kg_per_h"] == pytest.approx(d.bsfc * p0 / d.conversion_efficiency * 3600, rel=1e-12)
     # P = a m^1.5, mdot = (bsfc / eta) P: t = 2 (m_end^-0.5 - m_TO^-0.5) / (bsfc a / eta)
-    a = p0 / 20.0 ** 1.5
-    end = 20.0 - d.usable_fuel_fraction * d.fuel
-    exact = 2 * (end ** -0.5 - 20.0 ** -0.5) / (d.bsfc / d.conversion_efficiency * a)
+    a = p0 / m ** 1.5
+    end = m - d.usable_fuel_fraction * d.fuel
+    exact = 2 * (end ** -0.5 - m ** -0.5) / (d.bsfc / d.conversion_efficiency * a)
     assert r["endurance_min"] * 60 == pytest.approx(exact, rel=1e-9)
     assert r["slacks"]["hover_power"] == pytest.approx(2500 / p0 - 1, rel=1e-12)
-    assert r["slacks"]["mass_closure"] == pytest.approx(20.0 / sum(r["mass_breakdown"].values()) - 1, rel=1e-12)
+    assert r["slacks"]["mass_closure"] == pytest.approx(20.0 / m - 1, rel=1e-12)
 
 
 def test_battery_only_endurance_is_usable_energy_over_hover_power():
@@ -57,14 +60,21 @@ def test_battery_only_endurance_is_usable_energy_over_hover_power():
     d = HeadlineDesign.from_edge({"rotors": 6, "takeoff_mass_kg": 20.0, "prop_diameter_in": 28,
                                   "battery_wh": 1332, "battery_mass_kg": 8.5})
     usable = to_si(1332, "wh") * d.soc_window * (1 - d.battery_reserve)
-    assert r["endurance_min"] * 60 == pytest.approx(usable / momentum_power(d, 20.0), rel=1e-12)
-    assert r["feasible"]
+    assert r["endurance_min"] * 60 == pytest.approx(usable / momentum_power(d, r["take_off_mass_kg"]), rel=1e-12)
+    assert r["feasible"] and r["failing"] == []
 
 
-def test_issue_example_reports_its_failing_constraint():
-    r = evaluate_file(HYBRID)  # 1800 W generator, 20 kg hexa with 28 in props: hover needs about 1.9 kW
-    assert r["feasible"] is False and r["failing"] == "hover_power" and r["slacks"]["hover_power"] < 0
-    assert set(r["slacks"]) == {"hover_power", "mass_closure", "landing_reserve"}
+def test_the_readme_example_is_feasible_and_the_infeasible_one_lists_every_failure_worst_first():
+    r = evaluate_file(HYBRID)
+    assert r["feasible"] and r["failing"] == [] and r["take_off_mass_kg"] <= r["max_take_off_mass_kg"]
+    r = evaluate_file(INFEASIBLE)  # 1800 W generator, items about 28 kg against the stated 20 kg
+    assert r["feasible"] is False and set(r["slacks"]) == {"hover_power", "mass_closure", "landing_reserve"}
+    assert r["failing"] == ["hover_power", "mass_closure"]
+    assert r["slacks"]["hover_power"] < r["slacks"]["mass_closure"] < 0 < r["slacks"]["landing_reserve"]
+
+
+def test_failing_orders_undefined_then_worst_margin():
+    assert failing({"a": -0.1, "b": 0.5, "c": math.nan, "d": -0.4, "e": 0.0}) == ["c", "d", "a"]
 
 
 def test_fuel_in_litres_equals_fuel_in_kilograms():
@@ -76,16 +86,17 @@ def test_fuel_in_litres_equals_fuel_in_kilograms():
 
 def test_design_that_cannot_hover_is_infeasible_not_an_error():
     name = "T-Motor MN4014-KV330 + T-Motor P17x5.8 @ 22.2 V"  # 17 in, 31 N full thrust per rotor
-    r = evaluate_design({"design": {"rotors": 4, "takeoff_mass_kg": 20.0, "propulsor": name, "battery_wh": 444}})
-    assert r["feasible"] is False and r["failing"] == "hover" and r["slacks"]["hover"] < 0
+    r = evaluate_design({"design": {"rotors": 4, "takeoff_mass_kg": 20.0, "payload_kg": 10.0, "propulsor": name,
+                                    "battery_wh": 444}})  # flown about 17 kg
+    assert r["feasible"] is False and r["failing"][0] == "hover" and r["slacks"]["hover"] < 0
     row = load_catalogue().get("propulsors", name)
-    assert r["slacks"]["hover"] == pytest.approx(4 * row["thrust_100pct_n"] / (20.0 * GRAVITY) - 1)
+    assert r["slacks"]["hover"] == pytest.approx(4 * row["thrust_100pct_n"] / (r["take_off_mass_kg"] * GRAVITY) - 1)
 
 
 def test_catalogue_form_is_the_sizing_evaluation():
     r = evaluate_file(CATALOGUE)
     assert KEYS | {"fuel_flow_kg_per_h", "battery_only_endurance_min"} <= set(r) and r["form"] == "catalogue"
-    assert r["feasible"] and r["failing"] is None  # the example is the sizing study's optimum
+    assert r["feasible"] and r["failing"] == []  # the example is the sizing study's optimum
     choice = {"propulsor": r["propulsor"], "rotors": 6, "battery": r["battery"], "battery_series": 1,
               "battery_parallel": 1, "engine": r["engine"], "generator": r["generator"], "fuel_kg": 3.0, "payload_kg": 2.0}
     found = design(catalogue_space(load_catalogue(), choice), SizingOptions(thrust_to_weight=2.0), 0)
@@ -113,25 +124,50 @@ def test_hybrid_needs_fuel_and_generator_together():
 
 @settings(max_examples=25, deadline=None)
 @given(fuel=st.floats(0.5, 6.0), extra=st.floats(0.1, 2.0), mass=st.floats(10.0, 30.0))
-def test_more_fuel_flies_longer_and_more_mass_needs_more_power(fuel, extra, mass):
+def test_more_fuel_flies_longer_and_more_payload_needs_more_power_and_flies_shorter(fuel, extra, mass):
     base = {"rotors": 6, "takeoff_mass_kg": mass, "generator_continuous_w": 3000, "battery_wh": 444}
     less = evaluate_design({"design": {**base, "fuel_kg": fuel}})
     more = evaluate_design({"design": {**base, "fuel_kg": fuel + extra}})
-    heavier = evaluate_design({"design": {**base, "fuel_kg": fuel, "takeoff_mass_kg": mass + extra,
-                                          "prop_diameter_in": less["prop_diameter_in"]}})
+    loaded = evaluate_design({"design": {**base, "fuel_kg": fuel, "payload_kg": extra}})
     assert more["endurance_min"] > less["endurance_min"]
-    assert heavier["hover_power_w"] > less["hover_power_w"]
+    assert loaded["take_off_mass_kg"] == pytest.approx(less["take_off_mass_kg"] + extra / (1 - 0.15), rel=1e-12)
+    assert loaded["hover_power_w"] > less["hover_power_w"] and loaded["endurance_min"] < less["endurance_min"]
+    frame = 0.15 * extra / (1 - 0.15)  # the frame grows with what it carries
+    assert loaded["empty_mass_kg"] == pytest.approx(less["empty_mass_kg"] + frame, rel=1e-12)
+
+
+@pytest.mark.parametrize("payload, fuel", [(20.5, 0.0), (15.0, 6.0)])
+def test_payload_and_fuel_above_the_take_off_mass_are_refused_in_one_line(payload, fuel):
+    design = {"rotors": 6, "takeoff_mass_kg": 20.0, "payload_kg": payload, "battery_wh": 444}
+    if fuel:
+        design.update(fuel_kg=fuel, generator_continuous_w=2000)
+    with pytest.raises(DesignError) as info:
+        evaluate_design({"design": design}, "d.toml")
+    message = str(info.value)
+    assert "\n" not in message and "design.payload_kg" in message and "includes payload and fuel" in message
 
 
 # ---------------------------------------------------------------- the command line
 
 
 def test_cli_json_on_both_forms(capsys):
-    for path in (HYBRID, BATTERY, CATALOGUE, BATTERY_CATALOGUE):
-        assert main(["evaluate", path, "--json"]) == 0
+    for path in (HYBRID, BATTERY, CATALOGUE, BATTERY_CATALOGUE, INFEASIBLE):
+        assert main(["evaluate", path, "--json"]) == (3 if path == INFEASIBLE else 0)
         result = json.loads(capsys.readouterr().out)
         assert KEYS <= set(result)
         assert ("fuel_flow_kg_per_h" in result) == (result["aircraft"] == "hybrid")
+        assert result["feasible"] == (path != INFEASIBLE)
+
+
+def test_cli_prints_an_infeasible_design_as_infeasible_with_every_failure(capsys):
+    assert main(["evaluate", INFEASIBLE]) == 3
+    out = capsys.readouterr().out
+    first = out.splitlines()[0]
+    assert "INFEASIBLE" in first and "hover_power, mass_closure" in first
+    assert "(infeasible design)" in next(line for line in out.splitlines() if "endurance_min" in line)
+    failures = out[out.index("failing constraints"):]
+    assert failures.index("hover_power") < failures.index("mass_closure") and "-43.4 %" in failures
+    assert main(["evaluate", HYBRID]) == 0 and "INFEASIBLE" not in capsys.readouterr().out
 
 
 def test_cli_bad_files_exit_2(tmp_path, capsys):
@@ -182,7 +218,7 @@ def test_battery_only_by_catalogue_names():
     assert r["prop_diameter_in"] == prop["prop_diameter_in"]
     thrusts = tuple(float(prop[f"thrust_{p}pct_n"]) for p in (50, 75, 100))
     powers = tuple(float(prop[f"input_power_{p}pct_w"]) for p in (50, 75, 100))
-    hover = 6 * vehicle.curve_power(14.0 * GRAVITY / 6, thrusts, powers)
+    hover = 6 * vehicle.curve_power(r["take_off_mass_kg"] * GRAVITY / 6, thrusts, powers)
     assert r["hover_power_w"] == pytest.approx(hover, rel=1e-12)
     usable = to_si(2 * pack["energy_wh"], "wh") * 0.8 * (1 - 0.2)
     assert r["endurance_min"] * 60 == pytest.approx(usable / hover, rel=1e-12)

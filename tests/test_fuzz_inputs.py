@@ -70,15 +70,15 @@ def put(raw: dict, path: tuple[str, ...], value) -> dict:
 
 
 def check_cli(argv: list[str], file) -> tuple[int, str]:
-    """Run the CLI in-process; assert exit 0/2 and that every stderr line is an error naming ``file``."""
+    """Run the CLI in-process; assert exit 0/2 (3: an infeasible design) and that every stderr line names ``file``."""
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(argv)
     lines = err.getvalue().split("\n")[:-1]  # only newlines end lines (splitlines also splits at \x1e...)
-    assert code in (0, 2), err.getvalue()
+    assert code in (0, 2, 3), err.getvalue()
     assert "Traceback" not in err.getvalue() and "internal error" not in err.getvalue(), err.getvalue()
     assert all(line.startswith(f"{file}: ") for line in lines), err.getvalue()
-    assert (code == 2) == bool(lines), err.getvalue()
+    assert (code == 2) == any(": warning: " not in line for line in lines), err.getvalue()
     return code, err.getvalue()
 
 
@@ -156,29 +156,26 @@ def test_any_value_in_any_catalogue_design_field_evaluates_or_is_one_line(data, 
     keys = [*CATALOGUE_KEYS, "battery_packs"] if table == "design" else list(SizingOptions.edge_fields())
     key = data.draw(st.sampled_from(keys))
     if key in NAMES:
-        value = data.draw(st.text(max_size=40))  # other types: see the xfail test below
+        value = data.draw(st.text(max_size=40) | values)
     evaluate({**design, table: {**design.get(table, {}), key: value}}, name)
 
 
-@pytest.mark.xfail(strict=True, raises=NotImplementedError,
-                   reason="sizing.catalogue: a part name that is not text reaches pandas (owner: sizing room)")
 @pytest.mark.parametrize("key", NAMES)
 def test_a_part_name_that_is_not_text_is_a_design_error(key):
     design = DESIGNS["hybrid_hexa_catalogue"]
-    evaluate({**design, "design": {**design["design"], key: {}}}, "hybrid_hexa_catalogue")
+    with pytest.raises(DesignError, match=f"expected a name"):
+        evaluate_design({**design, "design": {**design["design"], key: {}}}, "d.toml", CATALOGUE)
 
 
 @pytest.mark.parametrize("name", sorted(DESIGNS))
 def test_design_files_through_the_cli(tmp_path, name):
     path = tmp_path / f"{name}.toml"
     path.write_text(tomli_w.dumps(DESIGNS[name]))
-    assert check_cli(["evaluate", str(path), "--json"], path)[0] == 0
+    assert check_cli(["evaluate", str(path), "--json"], path)[0] == (3 if "infeasible" in name else 0)
     path.write_text(tomli_w.dumps({**DESIGNS[name], "design": {**DESIGNS[name]["design"], "rotors": "six"}}))
     assert check_cli(["evaluate", str(path)], path)[0] == 2
 
 
-@pytest.mark.xfail(strict=True, reason="models.params: Params.from_edge does not check value types, so the "
-                                       "message is Python's TypeError text (owner: models room)")
 @pytest.mark.parametrize("key, value", [("rotors", "six"), ("takeoff_mass_kg", [1, 2]), ("payload_kg", {"a": 1})])
 def test_a_headline_figure_of_the_wrong_type_is_named(key, value):
     design = DESIGNS["hybrid_hexa_headline"]

@@ -14,18 +14,31 @@ A field may hold a CasADi symbol instead of a number (a parameter that a fit or 
 parametric MPC varies): ranges are checked on numbers only.
 ``Engine.from_edge({"inertia_kgm2": 0.003})`` converts and validates; a value out of
 range raises ``ValueError`` naming the field, the value and the accepted range.
+
+Beside its hard range (what the arithmetic accepts) every field has a plausible range
+(what an aircraft of this class has), kept as data in ``hybriddesign/data/plausibility.toml``
+keyed by ``kind.edge_name`` with a one-line rationale each. A number inside the hard range
+but outside the plausible one is accepted with an :class:`ImplausibleValue` warning naming
+the field, the value and the plausible range; the runner and ``evaluate`` carry these
+warnings to the console and the report.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import tomllib
+import warnings
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
 from hybriddesign.models.ops import is_symbolic
+
+PLAUSIBILITY_FILE = Path(__file__).resolve().parent.parent / "data" / "plausibility.toml"
 
 # unit suffix -> (factor, offset) so that SI = value * factor + offset
 UNITS: dict[str, tuple[float, float]] = {
@@ -206,10 +219,39 @@ def _check_field(owner: str, f: dataclasses.Field, value: Any) -> None:
         _check_scalar(owner, name, value, meta)
 
 
+class ImplausibleValue(UserWarning):
+    """A parameter inside its hard range but outside the range of real aircraft of this class."""
+
+
+@functools.cache
+def plausible_ranges() -> dict[str, tuple[float, float, str]]:
+    """``kind.edge_name`` -> (low, high, rationale), edge units, from :data:`PLAUSIBILITY_FILE`."""
+    table = tomllib.loads(PLAUSIBILITY_FILE.read_text())
+    return {f"{kind}.{name}": (float(r[0]), float(r[1]), str(r[2]))
+            for kind, entries in table.items() for name, r in entries.items()}
+
+
+def _check_plausible(owner: str, f: dataclasses.Field, value: Any) -> None:
+    name = edge_name(f)
+    bounds = plausible_ranges().get(f"{owner}.{name}")
+    if bounds is None:
+        return
+    low, high, why = bounds
+    for v in value if isinstance(value, tuple) else (value,):
+        edge_v = from_si(float(v), f.metadata["unit"])
+        if not low <= edge_v <= high:
+            unit = f.metadata["unit"]
+            shown = "" if unit in ("", "1", "count") else f" {unit}"
+            warnings.warn(ImplausibleValue(f"{owner}.{name} = {edge_v:g}: outside the plausible range "
+                                           f"{low:g}..{high:g}{shown} ({why})"), stacklevel=2)
+            return
+
+
 def check_quantities(obj: Any, owner: str) -> bool:
     """Validate every :func:`quantity` field of a dataclass instance; lists become tuples.
 
-    Numbers are checked against their ranges; CasADi symbols (parameters exposed to an
+    Numbers are checked against their hard ranges (``ValueError``) and their plausible
+    ranges (:class:`ImplausibleValue` warning); CasADi symbols (parameters exposed to an
     optimiser or a fit) pass unchecked. Returns True if every field is numeric, so that
     cross-field checks can run.
     """
@@ -223,6 +265,8 @@ def check_quantities(obj: Any, owner: str) -> bool:
             numeric = False
             continue
         _check_field(owner, f, value)
+        if "unit" in f.metadata:
+            _check_plausible(owner, f, value)
         if f.metadata.get("integer") and not isinstance(value, (int, tuple)):
             object.__setattr__(obj, f.name, int(value))
     return numeric
@@ -237,6 +281,7 @@ class Params:
     """
 
     kind: ClassVar[str] = ""
+    label: ClassVar[str] = ""  # the name in messages and plausibility keys when there is no kind
     registry: ClassVar[dict[str, type["Params"]]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -245,8 +290,13 @@ class Params:
             Params.registry[cls.kind] = cls
 
     def __post_init__(self) -> None:
-        if check_quantities(self, self.kind or type(self).__name__):
+        if check_quantities(self, self.owner()):
             self._check()
+
+    @classmethod
+    def owner(cls) -> str:
+        """The name in messages and plausibility keys: ``kind``, else ``label``, else the class name."""
+        return cls.kind or cls.label or cls.__name__
 
     @property
     def is_symbolic(self) -> bool:
@@ -265,14 +315,18 @@ class Params:
     def from_edge(cls, values: Mapping[str, Any], base: "Params | None" = None) -> "Params":
         """Build from edge-unit keys, starting from ``base`` (or the defaults).
 
-        Unknown keys raise ``KeyError`` with the accepted names.
+        Unknown keys raise ``KeyError`` with the accepted names; a value that is not a
+        number (a boolean, text, a table; a list where the field is not a tuple) raises
+        ``ValueError`` "owner.key = value: expected a number".
         """
         known = cls.edge_fields()
         kwargs: dict[str, Any] = {}
         for key, value in values.items():
             if key not in known:
-                raise KeyError(unknown_key_message(cls.kind or cls.__name__, key, known))
+                raise KeyError(unknown_key_message(cls.owner(), key, known))
             f = known[key]
+            if "unit" in f.metadata:
+                _check_type(f"{cls.owner()}.{key}", value, isinstance(f.default, tuple) or "tuple" in str(f.type))
             kwargs[f.name] = to_si(value, f.metadata["unit"]) if "unit" in f.metadata else value
         if base is not None:
             return dataclasses.replace(base, **kwargs)
@@ -293,6 +347,19 @@ class Params:
     def replace(self, **changes: Any) -> "Params":
         """A copy with SI field values changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_type(shown: str, value: Any, sequence: bool) -> None:
+    """Refuse a value that is no number (or, for a tuple field, no list of numbers)."""
+    if is_symbolic(value) or _is_number(value):
+        return
+    if sequence and isinstance(value, (list, tuple, np.ndarray)) and all(_is_number(v) for v in value):
+        return
+    raise ValueError(f"{shown} = {value!r}: expected {'a list of numbers' if sequence else 'a number'}")
 
 
 def unknown_key_message(owner: str, key: str, known: Mapping[str, Any]) -> str:

@@ -202,8 +202,10 @@ class Catalogue:
         return self.table(table)["name"].tolist()
 
     def get(self, table: str, name: str) -> pd.Series:
-        """The row of product ``name`` in ``table``; unknown names raise KeyError with close matches."""
+        """The row of product ``name`` in ``table``; unknown names (or not text) raise KeyError with close matches."""
         rows = self.table(table)
+        if not isinstance(name, str):
+            raise KeyError(f"{table} entry {name!r}: expected a name (text); see hybriddesign catalogue {table}")
         hit = rows[rows["name"] == name]
         if hit.empty:
             raise KeyError(_unknown(f"{table} entry", name, rows["name"].tolist()))

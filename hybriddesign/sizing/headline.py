@@ -14,7 +14,9 @@ Two forms of ``[design]`` table (``hybriddesign evaluate DESIGN.toml``):
 
 :func:`evaluate_file` returns one plain dict (the ``--json`` object): ``endurance_min``,
 ``hover_power_w``, ``fuel_flow_kg_per_h`` (hybrid), ``take_off_mass_kg``, ``feasible``,
-``failing``, ``slacks`` and the mass breakdown; the catalogue form adds ``cost_usd`` (sum of
+``warnings`` (implausible figures), ``failing`` (every violated constraint, worst first; ``slacks`` holds the relative
+margins), ``slacks`` and the mass breakdown (the headline form adds the stated maximum, the
+empty mass and the payload); the catalogue form adds ``cost_usd`` (sum of
 the parts' prices; ``null`` if one has none) and ``priced_parts`` (part kinds with a price, of 4). A design that cannot hover is an
 answer (``feasible: false`` and the failing constraint), not an exception; a bad file
 raises :class:`DesignError` naming the file, key and what was expected.
@@ -26,15 +28,16 @@ import difflib
 import json
 import math
 import tomllib
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
 from hybriddesign.models import vehicle
 from hybriddesign.models.constants import GRAVITY
-from hybriddesign.models.params import Params, quantity, to_si
+from hybriddesign.models.params import ImplausibleValue, Params, quantity, to_si
 from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import Catalogue, CatalogueError, load_catalogue
 from hybriddesign.sizing.design import Design
@@ -82,11 +85,22 @@ class HeadlineDesign(Params):
       reserve in battery-only flight, and in a hybrid 120 s of hover on the battery
       alone after a generator failure (SizingOptions).
 
+    Payload and take-off mass: ``takeoff_mass_kg`` is the (maximum) take-off mass the
+    aircraft is built for, fuel and payload included; it sizes the default propellers
+    (disc loading). The mass flown is what the items add up to (eq. 3.3:
+    frame, propulsors, avionics, power unit, fuel and fuel system, battery, payload), so
+    a larger payload flies shorter; ``mass_closure`` (stated over flown, minus 1) fails
+    when the items exceed the stated mass. The empty mass is what remains of the flown
+    mass without payload and fuel. A payload plus fuel above the stated take-off mass
+    is refused.
+
     Hybrid endurance counts the fuel only (with burn-off, eq. 3.3 mass falling); the
     battery is the landing reserve. Battery-only endurance is at constant mass.
     """
 
-    takeoff_mass: float = quantity("kg", 0.0, ge=0, doc="take-off mass including fuel and payload (required)")
+    label: ClassVar[str] = "design"
+
+    takeoff_mass: float = quantity("kg", 0.0, ge=0, doc="maximum take-off mass, fuel and payload included (required)")
     rotors: int = quantity("count", 6, ge=3, le=16, integer=True, doc="number of rotors")
     payload: float = quantity("kg", 0.0, ge=0, doc="payload mass")
     fuel: float = quantity("kg", 0.0, ge=0, doc="fuel mass (give fuel_kg or fuel_l); 0: battery-only")
@@ -120,6 +134,9 @@ class HeadlineDesign(Params):
     def _check(self) -> None:
         if self.takeoff_mass <= 0:
             raise ValueError("design.takeoff_mass_kg is required: expected a number > 0 (kg, with fuel and payload)")
+        if self.payload + self.fuel > self.takeoff_mass:
+            raise ValueError(f"design.payload_kg = {self.payload:g} with fuel {self.fuel:g} kg exceeds design.takeoff_mass_kg"
+                             f" = {self.takeoff_mass:g}: the take-off mass includes payload and fuel")
         if (self.fuel > 0) != (self.generator_continuous > 0):
             raise ValueError(
                 f"fuel = {self.fuel:g} kg and generator_continuous_w = {self.generator_continuous:g}: a hybrid needs "
@@ -148,8 +165,8 @@ def battery_mass(d: HeadlineDesign) -> float:
     return d.battery_mass if d.battery_mass > 0 else d.battery / d.battery_specific_energy
 
 
-def mass_breakdown(d: HeadlineDesign, curve: Mapping[str, Any] | None) -> dict[str, float]:
-    """The masses eq. 3.3 sums, kg (:func:`vehicle.mass_closure` at the declared take-off mass)."""
+def mass_breakdown(d: HeadlineDesign, curve: Mapping[str, Any] | None) -> tuple[float, dict[str, float]]:
+    """Flown take-off mass and the masses eq. 3.3 sums, kg (:func:`vehicle.mass_closure` of the items)."""
     each = curve["mass"] if curve is not None else d.propulsor_specific_mass * diameter(d) ** 2
     parts = {
         "propulsors": d.rotors * each,
@@ -161,20 +178,22 @@ def mass_breakdown(d: HeadlineDesign, curve: Mapping[str, Any] | None) -> dict[s
         "battery": battery_mass(d),
         "payload": d.payload,
     }
-    return vehicle.mass_closure(parts, d.frame_base_mass, d.frame_fraction, take_off=d.takeoff_mass)[1]
+    return vehicle.mass_closure(parts, d.frame_base_mass, d.frame_fraction)
 
 
 def evaluate_headline(d: HeadlineDesign, curve: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Endurance, hover power, fuel flow and constraint slacks of a headline design.
 
-    ``curve`` (a catalogue propulsor: ``thrusts``, ``powers`` at 50/75/100 %, N and W,
-    and ``mass`` kg) replaces momentum theory. Constraints, in order: ``hover`` (full
-    thrust over weight, with a named propulsor), ``hover_power`` (generator continuous
-    power, or battery power at its C rate, over hover power), ``mass_closure``
-    (take-off mass over the sum of the listed masses), ``landing_reserve`` (hybrid:
-    battery energy for ``landing_time`` of hover).
+    Everything is evaluated at the flown mass (the closure of the items, payload
+    included; see :class:`HeadlineDesign`). ``curve`` (a catalogue propulsor:
+    ``thrusts``, ``powers`` at 50/75/100 %, N and W, and ``mass`` kg) replaces
+    momentum theory. Constraints: ``hover`` (full thrust over weight, with a named
+    propulsor), ``hover_power`` (generator continuous power, or battery power at its C
+    rate, over hover power), ``mass_closure`` (stated take-off mass over the flown
+    mass), ``landing_reserve`` (hybrid: battery energy for ``landing_time`` of hover).
     """
-    n, m0, rho = d.rotors, d.takeoff_mass, air_density(d.altitude)
+    n, rho = d.rotors, air_density(d.altitude)
+    m0, masses = mass_breakdown(d, curve)
     test = (curve["thrusts"], curve["powers"]) if curve is not None else None
 
     def power(mass):  # electrical, all rotors, W: the test curve, else momentum theory with d's efficiencies
@@ -182,16 +201,16 @@ def evaluate_headline(d: HeadlineDesign, curve: Mapping[str, Any] | None = None)
         return n * vehicle.propulsor_power(thrust, rho, test, diameter(d), d.figure_of_merit, d.drive_efficiency)
 
     hover = float(power(m0))
-    masses = mass_breakdown(d, curve)
     energy = vehicle.battery_energy(d.battery, d.soc_window)  # usable, J
     slacks: dict[str, float] = {}
     if test is not None:
         slacks["hover"] = n * vehicle.density_scaled_curve(*test, rho)[0][2] / (m0 * GRAVITY) - 1
     source = d.generator_continuous if d.hybrid else d.battery_c_rate * d.battery / 3600.0
     slacks["hover_power"] = source / hover - 1.0
-    slacks["mass_closure"] = m0 / sum(masses.values()) - 1.0
+    slacks["mass_closure"] = d.takeoff_mass / m0 - 1.0
     out: dict[str, Any] = {"form": "headline", "aircraft": "hybrid" if d.hybrid else "battery-only",
-                           "take_off_mass_kg": m0, "hover_power_w": hover,
+                           "take_off_mass_kg": m0, "max_take_off_mass_kg": d.takeoff_mass,
+                           "empty_mass_kg": m0 - d.payload - d.fuel, "payload_kg": d.payload, "hover_power_w": hover,
                            "prop_diameter_in": curve["diameter_in"] if curve else diameter(d) / 0.0254}
     if d.hybrid:
         if d.landing_time > 0:
@@ -207,10 +226,15 @@ def evaluate_headline(d: HeadlineDesign, curve: Mapping[str, Any] | None = None)
     return _finish(out, slacks, {f"{k}_kg": v for k, v in masses.items()})
 
 
+def failing(slacks: Mapping[str, float]) -> list[str]:
+    """Violated constraints, worst first: undefined (NaN) ones, then by relative margin."""
+    bad = [k for k, s in slacks.items() if not s >= 0]
+    return sorted(bad, key=lambda k: -math.inf if math.isnan(slacks[k]) else slacks[k])
+
+
 def _finish(out: dict[str, Any], slacks: Mapping[str, float], masses: Mapping[str, float]) -> dict[str, Any]:
-    failing = next((k for k, s in slacks.items() if not s >= 0), None)
-    out.update(feasible=failing is None, failing=failing, slacks={k: float(v) for k, v in slacks.items()},
-               mass_breakdown=dict(masses))
+    slacks = {k: float(v) for k, v in slacks.items()}
+    out.update(feasible=not failing(slacks), failing=failing(slacks), slacks=slacks, mass_breakdown=dict(masses))
     return out
 
 
@@ -306,7 +330,19 @@ def read_design(path: str | Path) -> dict[str, Any]:
 
 
 def evaluate_design(data: Mapping[str, Any], file: str = "<design>", catalogue: Catalogue | None = None) -> dict[str, Any]:
-    """Evaluate a design mapping (``{"design": {...}, "options": {...}}``); see the module doc."""
+    """Evaluate a design mapping (``{"design": {...}, "options": {...}}``); see the module doc.
+
+    The result's ``warnings`` lists every :class:`~hybriddesign.models.params.ImplausibleValue`
+    (a figure inside its hard range but outside the plausible one), in order, once each.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ImplausibleValue)
+        result = _evaluate(data, file, catalogue)
+    found = [str(w.message) for w in caught if issubclass(w.category, ImplausibleValue)]
+    return {**result, "warnings": list(dict.fromkeys(found))}
+
+
+def _evaluate(data: Mapping[str, Any], file: str, catalogue: Catalogue | None) -> dict[str, Any]:
     table = dict(data["design"])
     if catalogue is None:
         try:
@@ -391,7 +427,7 @@ def _known_keys(table: Mapping[str, Any], known: Any, where: str, what: str) -> 
 
 
 __all__ = [
-    "DesignError", "HeadlineDesign", "diameter", "battery_mass", "mass_breakdown", "evaluate_headline",
+    "DesignError", "HeadlineDesign", "diameter", "battery_mass", "mass_breakdown", "evaluate_headline", "failing",
     "propulsor_curve", "catalogue_space", "catalogue_breakdown", "evaluate_catalogue", "read_design",
     "evaluate_design", "evaluate_file", "to_json",
 ]
