@@ -240,14 +240,18 @@ def _say(console: Console, text: str) -> None:
 
 
 def _validate(args: argparse.Namespace, out: Console, err: Console) -> int:
+    from hybriddesign.models.params import implausible_values
     from hybriddesign.studies import config as cfg
     from hybriddesign.studies.sweep import check_points, points
 
     try:
-        config = cfg.load(args.study)
+        with implausible_values() as found:
+            config = cfg.load(args.study)
     except cfg.ConfigError as exc:
         _say(err, str(exc))
         return BAD_INPUT
+    for warning in found:
+        _say(err, f"{args.study}: warning: {warning}")
     study = config.study
     if config.sweep is not None:
         failures = check_points(config)

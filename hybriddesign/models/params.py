@@ -25,6 +25,7 @@ warnings to the console and the report.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import math
@@ -32,7 +33,7 @@ import tomllib
 import warnings
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, ClassVar, Mapping
+from typing import Any, ClassVar, Iterator, Mapping
 
 import numpy as np
 
@@ -221,6 +222,24 @@ def _check_field(owner: str, f: dataclasses.Field, value: Any) -> None:
 
 class ImplausibleValue(UserWarning):
     """A parameter inside its hard range but outside the range of real aircraft of this class."""
+
+
+@contextlib.contextmanager
+def implausible_values() -> Iterator[list[str]]:
+    """Collect the :class:`ImplausibleValue` warnings raised inside, once each, in order.
+
+    The list is filled when the block ends; other warnings pass through.
+    """
+    found: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ImplausibleValue)
+        try:
+            yield found
+        finally:
+            found.extend(dict.fromkeys(str(w.message) for w in caught if issubclass(w.category, ImplausibleValue)))
+    for w in caught:
+        if not issubclass(w.category, ImplausibleValue):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 @functools.cache

@@ -28,7 +28,6 @@ import difflib
 import json
 import math
 import tomllib
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Mapping
@@ -37,7 +36,7 @@ import numpy as np
 
 from hybriddesign.models import vehicle
 from hybriddesign.models.constants import GRAVITY
-from hybriddesign.models.params import ImplausibleValue, Params, quantity, to_si
+from hybriddesign.models.params import Params, implausible_values, quantity, to_si
 from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import Catalogue, CatalogueError, load_catalogue
 from hybriddesign.sizing.design import Design
@@ -335,11 +334,9 @@ def evaluate_design(data: Mapping[str, Any], file: str = "<design>", catalogue: 
     The result's ``warnings`` lists every :class:`~hybriddesign.models.params.ImplausibleValue`
     (a figure inside its hard range but outside the plausible one), in order, once each.
     """
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ImplausibleValue)
+    with implausible_values() as found:
         result = _evaluate(data, file, catalogue)
-    found = [str(w.message) for w in caught if issubclass(w.category, ImplausibleValue)]
-    return {**result, "warnings": list(dict.fromkeys(found))}
+    return {**result, "warnings": found}
 
 
 def _evaluate(data: Mapping[str, Any], file: str, catalogue: Catalogue | None) -> dict[str, Any]:

@@ -25,6 +25,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 import hybriddesign
+from hybriddesign.models.params import implausible_values
 from hybriddesign.studies import config as cfg
 from hybriddesign.studies.registry import RunContext, StudyResult
 from hybriddesign.studies.results import keep_file, plain_metrics, writable_problem, write_run
@@ -146,13 +147,17 @@ def run_study(
     quiet : no progress bars or log lines
     executor : ``"local"``, ``"process"`` or ``"dask"``, overriding the config's choice
 
+    A parameter outside its plausible range (``hybriddesign/data/plausibility.toml``) is
+    run, with a warning on the console and in the report's notes.
+
     Raises ``ConfigError`` (nothing written) or ``RunError`` (no folder left behind).
     ``out`` is checked before the study runs. A sweep keeps its finished points in
     ``out/<name>/.sweep-<hash>.jsonl`` until its run folder is written, so that an
     interrupted sweep (Ctrl-C) resumes when run again with the same config.
     """
     start = time.perf_counter()
-    config = cfg.load(source)
+    with implausible_values() as loaded:
+        config = cfg.load(source)
     file = config.file
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise cfg.ConfigError(file, "--jobs", f"{jobs!r}: expected a positive integer")
@@ -172,8 +177,11 @@ def run_study(
     ctx.timings["validate"] = time.perf_counter() - start
     resolved = config.resolved()
     keep = keep_file(root, resolved) if config.sweep is not None else None
-    with ctx.stage("run"):
+    with ctx.stage("run"), implausible_values() as ran:
         result = _execute(config, ctx, executor, jobs, scheduler, keep)
+    for warning in dict.fromkeys([*loaded, *ran]):  # console (even quiet) and the report's notes
+        ctx.notice(f"{file}: warning: {warning}")
+        result.notes.append(f"warning: {warning}")
     try:
         metrics = plain_metrics(result.metrics)
     except TypeError as exc:

@@ -38,13 +38,16 @@ SWEEP_SETTINGS = ("mode", "samples", "executor", "jobs", "scheduler")
 SWEEP_ROOTS = ("options", "overrides", "hardware", "seed")
 
 
+MAX_POINTS = 1_000_000  # points of a sweep (grid or Monte Carlo): each is a study run
+
+
 class _SweepSettings(pydantic.BaseModel):
     """The reserved keys of a ``[sweep]`` table."""
 
     model_config = pydantic.ConfigDict(extra="forbid", strict=True)
 
     mode: Literal["grid", "monte_carlo"] = "grid"
-    samples: int | None = pydantic.Field(None, ge=1, le=1_000_000)
+    samples: int | None = pydantic.Field(None, ge=1, le=MAX_POINTS)
     executor: Literal["local", "process", "dask"] = "local"
     jobs: int | None = pydantic.Field(None, ge=1, le=4096)
     scheduler: str | None = None
@@ -69,6 +72,10 @@ def check_table(table: Mapping[str, Any], spec: StudyKind, hardware: Mapping[str
         problems.append(("sweep.samples", "required for mode = \"monte_carlo\": expected a positive integer"))
     if settings.mode == "grid" and settings.samples is not None:
         problems.append(("sweep.samples", "only used with mode = \"monte_carlo\""))
+    sizes = [len(v) for v in axes.values() if isinstance(v, list)]
+    if settings.mode == "grid" and math.prod(sizes) > MAX_POINTS:
+        problems.append(("sweep", f"a grid of {' x '.join(map(str, sizes))} = {math.prod(sizes):g} points: "
+                                  f"expected at most {MAX_POINTS:g}"))
     for path, values in axes.items():
         message = _axis_path_problem(path, spec, hardware) or _axis_values_problem(values, settings.mode)
         if message:

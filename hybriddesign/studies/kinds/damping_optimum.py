@@ -14,6 +14,9 @@ from hybriddesign.control.lti import step_metrics
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
 
 
+MAX_SAMPLES = 1e7  # time samples of one step response (80 MB a float array)
+
+
 class Options(pydantic.BaseModel):
     """Options of ``reproduce_damping_optimum``; times in units of T_e."""
 
@@ -23,14 +26,17 @@ class Options(pydantic.BaseModel):
     d2_values: list[pydantic.confloat(gt=0, le=2)] = pydantic.Field([0.35, 0.5, 0.7], min_length=1)
     other_ratios: float = pydantic.Field(0.5, gt=0, le=2, description="D3..Dn")
     reference_order: int = pydantic.Field(4, ge=2, le=10, description="order of the headline metrics")
-    t_end_te: float = pydantic.Field(12.0, gt=3)
-    samples_per_te: int = pydantic.Field(2000, ge=50)
+    t_end_te: float = pydantic.Field(12.0, gt=3, le=1000)
+    samples_per_te: int = pydantic.Field(2000, ge=50, le=100_000, description="time samples per T_e")
 
     @pydantic.model_validator(mode="after")
     def _check(self) -> "Options":
         tags = [tag(d2) for d2 in self.d2_values]
         if len(set(tags)) != len(tags):
             raise ValueError(f"d2_values {self.d2_values} give repeated metric tags {tags} (resolution 0.01)")
+        if self.t_end_te * self.samples_per_te > MAX_SAMPLES:
+            raise ValueError(f"t_end_te x samples_per_te = {self.t_end_te * self.samples_per_te:g} time samples: "
+                             f"expected at most {MAX_SAMPLES:g} (memory)")
         if self.reference_order not in self.orders:
             raise ValueError(f"reference_order {self.reference_order} is not among orders {self.orders}")
         return self

@@ -239,7 +239,7 @@ class BuckOptions(_Common):
     load_after_a: float = pydantic.Field(20.0, ge=0, description="load current after the step (thesis: 20 A)")
     t_step_s: float = pydantic.Field(1e-3, gt=0)
     t_end_s: float = pydantic.Field(8e-3, gt=0)
-    substeps: int = pydantic.Field(4, ge=1, description="radau2 sub-steps per controller sample")
+    substeps: int = pydantic.Field(4, ge=1, le=100, description="radau2 sub-steps per controller sample")
     fit_to_thesis: bool = pydantic.Field(
         True, description="also find the common scale of the rig's lags and sample time that gives the thesis' dip")
 
@@ -419,7 +419,7 @@ def onset_soc(battery: bat.BatteryParams, bus: BusParams, onset_v: float) -> flo
 class SharingOptions(_Common):
     """Options of ``reproduce_load_sharing``."""
 
-    n_converters: int = pydantic.Field(4, ge=1, description="parallel converters (thesis: 4)")
+    n_converters: int = pydantic.Field(4, ge=1, le=64, description="parallel converters (thesis: 4)")
     small_step_a: float = pydantic.Field(20.0, gt=0, description="small-signal load step (thesis: 20 A)")
     large_step_a: float = pydantic.Field(120.0, gt=0, description="large-signal load step (thesis: 120 A)")
     battery_onset_v: float = pydantic.Field(
@@ -427,8 +427,8 @@ class SharingOptions(_Common):
     t_step_s: float = pydantic.Field(0.01, gt=0)
     t_end_s: float = pydantic.Field(0.1, gt=0)
     steady_window_s: float = pydantic.Field(0.04, gt=0, description="averaging window of the steady-state figures")
-    substeps: int = pydantic.Field(4, ge=1, description="radau2 sub-steps per step (resolve the bus charging lag)")
-    steps_per_sample: int = pydantic.Field(4, ge=1, description="simulation steps per controller sample")
+    substeps: int = pydantic.Field(4, ge=1, le=100, description="radau2 sub-steps per step (resolve the bus charging lag)")
+    steps_per_sample: int = pydantic.Field(4, ge=1, le=100, description="simulation steps per controller sample")
     fit_to_thesis: bool = pydantic.Field(
         True, description="also run the small step with R_o set so that the droop equals the thesis' dip")
 
