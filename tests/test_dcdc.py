@@ -44,27 +44,27 @@ def test_resistive_steady_state_closes_the_load_equation():
 def test_buck_transfer_functions_match_eq_3_112_3_113():
     v_in, r = 48.0, 1.2
     tf = dcdc.transfer_functions(IDEAL, "buck", 0.5, v_in, r)
-    den = (1.0, 1 / (r * C), 1 / (L * C))
+    den = (1 / (L * C), 1 / (r * C), 1.0)  # ascending powers of s
     assert tf["duty_to_voltage"][1] == pytest.approx(den)
-    assert tf["duty_to_voltage"][0] == pytest.approx((0.0, v_in / (L * C)))
-    assert tf["duty_to_current"][0] == pytest.approx((v_in / L, v_in / (L * r * C)))
-    assert tf["line_to_voltage"][0] == pytest.approx((0.0, 0.5 / (L * C)))
-    assert tf["output_impedance"][0] == pytest.approx((1 / C, 0.0))
+    assert tf["duty_to_voltage"][0] == pytest.approx((v_in / (L * C), 0.0))
+    assert tf["duty_to_current"][0] == pytest.approx((v_in / (L * r * C), v_in / L))
+    assert tf["line_to_voltage"][0] == pytest.approx((0.5 / (L * C), 0.0))
+    assert tf["output_impedance"][0] == pytest.approx((0.0, 1 / C))
 
 
 def test_boost_transfer_functions_match_eq_3_119_3_120():
     d, v_in, r = 0.4, 24.0, 8.0
     tf = dcdc.transfer_functions(IDEAL, "boost", d, v_in, r)
     gain = v_in / (r * C * (1 - d) ** 2)
-    assert tf["duty_to_voltage"][0] == pytest.approx((-gain, gain * r * (1 - d) ** 2 / L))  # RHP zero
-    assert tf["duty_to_voltage"][1] == pytest.approx((1.0, 1 / (r * C), (1 - d) ** 2 / (L * C)))
+    assert tf["duty_to_voltage"][0] == pytest.approx((gain * r * (1 - d) ** 2 / L, -gain))  # RHP zero
+    assert tf["duty_to_voltage"][1] == pytest.approx(((1 - d) ** 2 / (L * C), 1 / (r * C), 1.0))
     k = v_in / (L * (1 - d))
-    assert tf["duty_to_current"][0] == pytest.approx((k, 2 * k / (r * C)))
+    assert tf["duty_to_current"][0] == pytest.approx((2 * k / (r * C), k))
 
 
 def test_buck_dc_gain_of_line_to_output_is_duty_with_losses():
     tf = dcdc.transfer_functions(AP, "buck", 0.5, 48.0, 1.2)
-    (n1, n0), (_, _, d0) = tf["line_to_voltage"]
+    (n0, _), (d0, _, _) = tf["line_to_voltage"]
     assert n0 / d0 == pytest.approx(0.5 / (1 + AP.inductor_resistance / 1.2))
 
 

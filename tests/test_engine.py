@@ -214,8 +214,8 @@ def test_thesis_operating_point_is_a_stable_steady_state():
 def test_transfer_function_gain_and_poles():
     lin = eng.linearise(P, 0.75, P.best_speed, GENERATOR_INERTIA)
     num, den = lin.transfer_function()
-    assert num[0] / den[-1] == pytest.approx(lin.speed_gain, rel=1e-12)
-    poles = np.sort(np.roots(den).real)
+    assert num[0] / den[0] == pytest.approx(lin.speed_gain, rel=1e-12)  # ascending: den[0] is the s^0 term
+    poles = np.sort(np.polynomial.polynomial.polyroots(den).real)
     expected = np.sort([-1 / lin.servo_time_constant, -1 / lin.dead_time, -1 / lin.mechanical_time_constant])
     assert np.allclose(poles, expected, rtol=1e-8)
 

@@ -5,7 +5,7 @@ Three levels of detail, each for its use:
 - averaged state-space models of the buck and boost power stages (eq. 3.107-3.120)
   with states ``[i_L, v_C]``, their steady states and small-signal transfer
   functions (the linearisation of eq. 3.99-3.106 is taken from the same right-hand
-  side by CasADi, so the equations are written once);
+  side by ``ops.jacobians``, so the equations are written once);
 - the closed-loop black box of an off-the-shelf converter (eq. 4.8, sec. 5.4.1):
   output voltage follows its reference with lag ``T_eu`` until the output current
   reaches its limit, then the converter is a current source;
@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable, ClassVar, Sequence
 
-import casadi as ca
+import numpy as np
 
 from hybriddesign.models import ops
 from hybriddesign.models.params import Params, quantity
@@ -123,12 +123,14 @@ def resistive_steady_state(
 
 def transfer_functions(
     p: ConverterParams, stage: str, duty: float, v_in: float, r_load: float
-) -> dict[str, tuple[tuple[float, ...], tuple[float, ...]]]:
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Small-signal transfer functions of a power stage with a resistive load (eq. 3.106).
 
-    Linearises :func:`buck_rhs` or :func:`boost_rhs` at the resistive equilibrium and
-    returns ``{name: (numerator, denominator)}``, coefficients highest power of ``s``
-    first, numerators of length 2 (the first may be 0), denominators monic of length 3:
+    Linearises :func:`buck_rhs` or :func:`boost_rhs` at the resistive equilibrium
+    (:func:`ops.jacobians`) and returns ``{name: (numerator, denominator)}``, coefficients
+    in ascending powers of ``s`` (the convention of ``hybriddesign.control.lti``),
+    numerators of length 2 (the ``s`` coefficient may be 0), denominators of length 3
+    with ``s^2`` coefficient 1:
 
     - ``"duty_to_voltage"``: ``v_o / d``, V (eq. 3.112 buck, 3.119 boost);
     - ``"duty_to_current"``: ``i_L / d``, A (eq. 3.113, 3.120);
@@ -138,21 +140,16 @@ def transfer_functions(
     Numbers only (the result feeds controller design, not a symbolic model).
     """
     rhs, _ = _stage(stage)
-    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 3)  # u = [duty, v_in, i_injected]
-    f = rhs(p, x[0], x[1], u[0], u[1], x[1] / r_load + u[2])
-    jac = ca.Function("linearised_stage", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u)])
-    x0 = ca.vertcat(*resistive_steady_state(p, stage, duty, v_in, r_load))
-    a, b = (m.full() for m in jac(x0, [duty, v_in, 0.0]))
-    den = (1.0, -(a[0, 0] + a[1, 1]), a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0])
+    x0 = resistive_steady_state(p, stage, duty, v_in, r_load)
+    _, (a, b) = ops.jacobians(lambda x, u: rhs(p, x[0], x[1], u[0], u[1], x[1] / r_load + u[2]),
+                              (x0, (duty, v_in, 0.0)))  # u = [duty, v_in, i_injected]
+    den = np.array([a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0], -(a[0, 0] + a[1, 1]), 1.0])
 
-    def through(col: int, row: int, sign: float = 1.0) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    def through(col: int, row: int, sign: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         # C adj(sI - A) B for a 2x2 system, output state ``row``, input ``col``
         b0, b1 = b[0, col], b[1, col]
-        if row == 0:
-            num = (b0, -a[1, 1] * b0 + a[0, 1] * b1)
-        else:
-            num = (b1, a[1, 0] * b0 - a[0, 0] * b1)
-        return tuple(sign * float(c) + 0.0 for c in num), tuple(float(c) for c in den)
+        num = (-a[1, 1] * b0 + a[0, 1] * b1, b0) if row == 0 else (a[1, 0] * b0 - a[0, 0] * b1, b1)
+        return sign * np.array(num) + 0.0, den.copy()
 
     return {
         "duty_to_voltage": through(0, 1),

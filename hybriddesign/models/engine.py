@@ -28,8 +28,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-import casadi as ca
 import numpy as np
+from numpy.polynomial import polynomial as P
 
 from hybriddesign.models import ops
 from hybriddesign.models.params import Params, quantity
@@ -391,31 +391,26 @@ class EngineLinearisation:
         return self.speed_feedback < 0.0
 
     def transfer_function(self) -> tuple[np.ndarray, np.ndarray]:
-        """Throttle-command-to-speed transfer function, (num, den), highest power first."""
-        den = np.polymul(
-            np.polymul([self.servo_time_constant, 1.0], [self.dead_time, 1.0]),
-            [self.inertia, -self.speed_feedback],
-        )
-        return np.array([self.torque_gain]), den
+        """Throttle-command-to-speed transfer function ``(num, den)``, ascending powers of ``s``
+        (the convention of ``hybriddesign.control.lti``)."""
+        lags = P.polymul([1.0, self.servo_time_constant], [1.0, self.dead_time])
+        return np.array([self.torque_gain]), P.polymul(lags, [-self.speed_feedback, self.inertia])
 
 
 def linearise(p: EngineParams, throttle: float, speed: float, coupled_inertia: float = 0.0) -> EngineLinearisation:
-    """Linearise the single torque map at ``(throttle, speed)`` with CasADi Jacobians.
+    """Linearise the single torque map at ``(throttle, speed)`` (:func:`ops.jacobians`).
 
-    The same :func:`torque` expression is differentiated symbolically, so the gains
-    are exact. ``speed`` in rad/s; ``coupled_inertia`` as in :func:`single_map_rhs`.
+    The same :func:`torque` expression is differentiated by CasADi, so the gains are
+    exact. ``speed`` in rad/s; ``coupled_inertia`` as in :func:`single_map_rhs`.
     """
     _check_operating_point(throttle, speed)
-    theta, omega = ca.SX.sym("theta"), ca.SX.sym("omega")
-    tau = torque(p, theta, omega)
-    grad = ca.Function("engine_grad", [theta, omega], [tau, ca.jacobian(tau, ca.vertcat(theta, omega))])
-    value, jac = grad(throttle, speed)
+    value, (d_theta, d_speed) = ops.jacobians(lambda theta, omega: torque(p, theta, omega), (throttle, speed))
     return EngineLinearisation(
         throttle=float(throttle),
         speed=float(speed),
-        torque=float(value),
-        torque_gain=float(jac[0]),
-        speed_feedback=float(jac[1]),
+        torque=float(value[0]),
+        torque_gain=float(d_theta[0, 0]),
+        speed_feedback=float(d_speed[0, 0]),
         inertia=p.inertia + coupled_inertia,
         dead_time=float(dead_time(speed)),
         servo_time_constant=p.servo_time_constant,
