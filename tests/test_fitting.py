@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hybriddesign.studies.fitting import fit_factor
+from hybriddesign.identify.fitting import fit_factor
 
 
 @given(st.floats(0.3, 15.0), st.floats(0.5, 3.0))

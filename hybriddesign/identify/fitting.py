@@ -1,9 +1,10 @@
 """Fitting one parameter the thesis omits to one figure it reports.
 
-The reproduction kinds (option ``fit_to_thesis``) ask what value of an unstated
+The reproduction studies (option ``fit_to_thesis``) ask what value of an unstated
 parameter (an engine inertia, a sensor lag, a commutation drop) would make the model
-give a thesis figure, and report the other figures at that value. A fit to one figure
-is not a measurement, and the kinds say so in their notes.
+give a thesis figure, and report the other figures at that value (through
+``hybriddesign.studies.common.fit``). A fit to one figure is not a measurement, and the
+studies say so in their notes.
 """
 
 from __future__ import annotations

@@ -1,0 +1,1 @@
+"""Parameter fits: a parameter the thesis omits fitted to a figure it reports (:mod:`.fitting`)."""
