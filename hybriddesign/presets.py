@@ -10,6 +10,7 @@ A preset file lives at ``hybriddesign/data/presets/<kind>/<name>.toml``::
 
 ``load("generator", "maytech-mto6374-170")`` returns the validated parameter
 dataclass registered for that kind (see :class:`hybriddesign.models.params.Params`).
+The kinds are those of the modules in :data:`PARAMS_MODULES`, imported on first use.
 """
 
 from __future__ import annotations
@@ -21,10 +22,12 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Mapping
 
-import hybriddesign.models  # noqa: F401  (registers the parameter classes)
+import hybriddesign.models
 from hybriddesign.models.params import Params
 
 PRESET_DIR = Path(__file__).parent / "data" / "presets"
+#: modules beyond ``hybriddesign.models.*`` that define parameter classes with a preset kind
+PARAMS_MODULES = ("hybriddesign.powertrain.rigs",)
 
 
 @dataclass(frozen=True)
@@ -41,7 +44,7 @@ class PresetFile:
 
 def kinds() -> list[str]:
     """Component kinds that have a parameter class."""
-    _import_models()
+    _import_params_modules()
     return sorted(Params.registry)
 
 
@@ -80,7 +83,7 @@ def read(kind: str, name: str) -> PresetFile:
 def load(kind: str, name: str, overrides: Mapping[str, Any] | None = None) -> Params:
     """The validated parameter set of a preset, with optional edge-unit overrides."""
     preset = read(kind, name)
-    cls = Params.registry[kind]
+    cls = Params.registry[kind]  # read() checked the kind, importing every parameter module
     merged = {**preset.values, **(overrides or {})}
     try:
         return cls.from_edge(merged)
@@ -97,10 +100,12 @@ def _check_kind(kind: str) -> None:
         raise KeyError(f"unknown component kind {kind!r}{hint} (known: {', '.join(known)})")
 
 
-def _import_models() -> None:
-    """Import every module of ``hybriddesign.models`` so that all kinds register."""
+def _import_params_modules() -> None:
+    """Import every module of ``hybriddesign.models`` and :data:`PARAMS_MODULES` so that all kinds register."""
     import importlib
     import pkgutil
 
     for info in pkgutil.iter_modules(hybriddesign.models.__path__):
         importlib.import_module(f"hybriddesign.models.{info.name}")
+    for module in PARAMS_MODULES:
+        importlib.import_module(module)
