@@ -17,11 +17,11 @@ import casadi as ca
 from benchmarks.machine import describe, table
 from hybriddesign import presets
 from hybriddesign.control import damping_optimum as do
+from hybriddesign.control import loops
 from hybriddesign.control.pid import PIDGains, pid_law
 from hybriddesign.powertrain import topologies as T
 from hybriddesign.sim import metrics, profiles
 from hybriddesign.sim.controllers import Controller, pid_controller
-from hybriddesign.studies.kinds import passive
 from hybriddesign.sim.simulate import simulate
 
 NO_LOAD = {"load_current": 0.0, "load_conductance": 0.0}
@@ -38,10 +38,10 @@ def bus_pid_gains(p, point, bus, period):
 
     The damping-optimum PI on the integrator with all lags summed (eq. 5.30-5.32):
     the closed-form PID of eq. 5.11-5.13 limit-cycles with this hardware (see
-    :mod:`hybriddesign.studies.kinds.passive`).
+    :mod:`hybriddesign.control.loops`).
     """
-    process = passive.bus_process({**p, "bus": bus}, point, lags=(period,))
-    design = passive.design_controller(process, "pi_summed", do.OPTIMAL)
+    process = loops.bus_process({**p, "bus": bus}, point, lags=(period,))
+    design = loops.bus_voltage_design(process, "pi_summed", do.OPTIMAL)
     return PIDGains.from_design(design, u_min=0.0, u_max=1.0)
 
 
@@ -85,7 +85,7 @@ def semi_active_case(period: float = 1e-3, **integrator):
 
 def load_sharing(conv, bus_dc, period, v_ref, offset):
     """Centralised load-sharing PI (eq. 5.17-5.21) writing one reference to all four converters."""
-    design = do.load_sharing_pi(do.LoadSharingProcess(
+    design = loops.load_sharing_pi(loops.LoadSharingProcess(
         converter_lag=conv.time_constant, diode_resistance=bus_dc.diode_resistance,
         capacitance=bus_dc.total_capacitance, converters=4, sensor_lag=period))
     gains = PIDGains.from_design(design, u_min=-5.0, u_max=5.0)

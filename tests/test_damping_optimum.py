@@ -10,6 +10,7 @@ from numpy.polynomial import polynomial as P
 from scipy import signal
 
 from hybriddesign.control import damping_optimum as do
+from hybriddesign.control import loops
 from hybriddesign.control.lti import lag_polynomial, step_metrics, step_response
 from hybriddesign.studies.kinds.damping_optimum import Options, reproduce_damping_optimum
 from hybriddesign.studies.registry import RunContext, Study
@@ -142,12 +143,12 @@ BUS = dict(torque_gain=2.0, inertia=3e-3, emf_constant=0.076, resistance=0.1, in
 
 def test_bus_voltage_model_matches_state_space():
     """Eq. 5.5-5.8/5.14-5.15 against J w' = K_MT th - K* i, L i' = K* w - R i - v, C v' = i (i_g = 2)."""
-    p = do.BusVoltageProcess(**BUS, lags=(0.01,), gear_ratio=2.0)
+    p = loops.BusVoltageProcess(**BUS, lags=(0.01,), gear_ratio=2.0)
     ks = p.emf_constant / 2.0
     a = [[0, -ks / p.inertia, 0], [ks / p.inductance, -p.resistance / p.inductance, -1 / p.inductance],
          [0, 1 / p.capacitance, 0]]
     num_ss, den_ss = signal.ss2tf(a, [[p.torque_gain / p.inertia], [0], [0]], [[0, 0, 1]], [[0]])
-    num, den, _, _ = do.bus_voltage_model(p)
+    num, den, _, _ = loops.bus_voltage_model(p)
     den_no_lag = P.polydiv(den, [1.0, 0.01])[0]
     w = 1j * np.logspace(0, 5, 7)
     expected = np.polyval(num_ss[0], w) / np.polyval(den_ss, w)
@@ -156,8 +157,8 @@ def test_bus_voltage_model_matches_state_space():
 
 @pytest.mark.parametrize("ratios", SETS3)
 def test_bus_voltage_pid_ratios(ratios):
-    p = do.BusVoltageProcess(**BUS, lags=(0.02, 0.006))
-    d = do.bus_voltage_pid(p, ratios)
+    p = loops.BusVoltageProcess(**BUS, lags=(0.02, 0.006))
+    d = loops.bus_voltage_pid(p, ratios)
     ks = p.emf_constant
     k_pv = (p.inertia + ks**2 * p.capacitance) / ks  # eq. 5.14
     t_pv = p.inertia * p.capacitance * p.resistance / (p.inertia + ks**2 * p.capacitance)  # eq. 5.15
@@ -165,15 +166,15 @@ def test_bus_voltage_pid_ratios(ratios):
     assert ratios_of(design_loop) == pytest.approx(ratios, rel=1e-9)
     assert d.equivalent_time == pytest.approx(d.integral_time)
     # without inductance and with one lag the full model is the design model
-    exact = do.bus_voltage_pid(do.BusVoltageProcess(**{**BUS, "inductance": 0.0}, lags=(0.026,)), ratios)
+    exact = loops.bus_voltage_pid(loops.BusVoltageProcess(**{**BUS, "inductance": 0.0}, lags=(0.026,)), ratios)
     assert exact.ratios == pytest.approx(ratios, rel=1e-9)
 
 
 @pytest.mark.parametrize("ratios", SETS2)
 def test_buck_cascade_ratios(ratios):
-    p = do.BuckProcess(input_voltage=48.0, inductance=36.65e-6, inductor_resistance=0.02, capacitance=4e-3,
+    p = loops.BuckProcess(input_voltage=48.0, inductance=36.65e-6, inductor_resistance=0.02, capacitance=4e-3,
                        current_lags=(4.3e-6, 2e-6), voltage_lags=(20e-6,))
-    c = do.buck_cascade_pi(p, ratios, ratios)
+    c = loops.buck_cascade_pi(p, ratios, ratios)
     current = pi_lags(48.0 / 0.02, 36.65e-6 / 0.02, 6.3e-6, c.current)
     voltage = pi_integrator(1 / 4e-3, c.current.equivalent_time + 20e-6, c.voltage)
     assert ratios_of(current) == pytest.approx(ratios, rel=1e-9)
@@ -183,9 +184,9 @@ def test_buck_cascade_ratios(ratios):
 
 @pytest.mark.parametrize("ratios", SETS2)
 def test_load_sharing_pi_ratios(ratios):
-    p = do.LoadSharingProcess(converter_lag=2e-3, diode_resistance=5e-3, capacitance=1.2e-3, converters=4,
+    p = loops.LoadSharingProcess(converter_lag=2e-3, diode_resistance=5e-3, capacitance=1.2e-3, converters=4,
                               sensor_lag=1e-4)
-    d = do.load_sharing_pi(p, ratios)
+    d = loops.load_sharing_pi(p, ratios)
     t_sum = 1e-4 + 5e-3 * 1.2e-3 / 4
     assert ratios_of(pi_lags(1.0, 2e-3, t_sum, d)) == pytest.approx(ratios, rel=1e-9)
     assert d.equivalent_time == pytest.approx(2e-3 * t_sum / ((2e-3 + t_sum) * ratios[0] * ratios[1]))  # eq. 5.19
@@ -195,10 +196,10 @@ def test_load_sharing_pi_ratios(ratios):
 
 @pytest.mark.parametrize("ratios", SETS3)
 def test_rate_and_attitude_ratios(ratios):
-    rate_p = do.RateProcess(gain=40.0, torque_lag=0.03, filter_lags=(0.004, 0.002))
-    rate = do.rate_loop(rate_p, ratios)
+    rate_p = loops.RateProcess(gain=40.0, torque_lag=0.03, filter_lags=(0.004, 0.002))
+    rate = loops.rate_loop(rate_p, ratios)
     assert ratios_of(pid_loop(40.0, 0.03, 0.006, rate)) == pytest.approx(ratios, rel=1e-9)
-    attitude = do.attitude_loop(rate, lags=(0.005,), ratios=ratios[:2])
+    attitude = loops.attitude_loop(rate, lags=(0.005,), ratios=ratios[:2])
     assert ratios_of(pi_integrator(1.0, rate.equivalent_time + 0.005, attitude)) == pytest.approx(ratios[:2], rel=1e-9)
     assert attitude.integral_time == pytest.approx((rate.equivalent_time + 0.005) / (ratios[0] * ratios[1]))
     assert rate.structure == "I+PD" and attitude.structure == "I+P"
@@ -206,8 +207,8 @@ def test_rate_and_attitude_ratios(ratios):
 
 def test_feedforward_places_the_closed_loop_zero():
     """I+PD with K_FF r (eq. 5.28): y/r = (1 + T_FF s) / A_c(s), T_FF = T_e sqrt(1 - 2 D2)."""
-    p = do.RateProcess(gain=40.0, torque_lag=0.03, filter_lags=(0.006,))
-    d = do.rate_loop(p, (0.35, 0.5, 0.5))
+    p = loops.RateProcess(gain=40.0, torque_lag=0.03, filter_lags=(0.006,))
+    d = loops.rate_loop(p, (0.35, 0.5, 0.5))
     assert d.feedforward_time == pytest.approx(d.equivalent_time * math.sqrt(0.3))
     s = 1j * np.logspace(0, 3, 5)
     g = 40.0 / (s * (1 + 0.03 * s) * (1 + 0.006 * s))
@@ -215,7 +216,7 @@ def test_feedforward_places_the_closed_loop_zero():
     y_over_r = g * (integral + d.feedforward_gain) / (1 + g * (integral + d.gain * (1 + d.derivative_time * s)))
     expected = (1 + d.feedforward_time * s) / P.polyval(s, d.characteristic)
     assert y_over_r == pytest.approx(expected, rel=1e-9)
-    assert do.rate_loop(p).feedforward_gain == 0.0  # D2 = 0.5: no lead
+    assert loops.rate_loop(p).feedforward_gain == 0.0  # D2 = 0.5: no lead
 
 
 # --- numeric design ------------------------------------------------------------------
@@ -239,7 +240,7 @@ def test_numeric_pi_reproduces_analytic(k, t1, t2, ratios):
 
 
 def test_numeric_design_of_the_full_bus_model_sets_the_dominant_ratios():
-    num, den, _, _ = do.bus_voltage_model(do.BusVoltageProcess(**BUS, lags=(0.02, 0.006, 0.001)))
+    num, den, _, _ = loops.bus_voltage_model(loops.BusVoltageProcess(**BUS, lags=(0.02, 0.006, 0.001)))
     d = do.design_numeric(num, den, "PID", (0.5, 0.5, 0.5))
     assert d.ratios[:3] == pytest.approx((0.5, 0.5, 0.5), rel=1e-7)
     assert ratios_of(d.characteristic)[:3] == pytest.approx((0.5, 0.5, 0.5), rel=1e-7)
@@ -278,7 +279,7 @@ def test_wrong_number_of_ratios():
 
 def test_process_parameters_are_validated():
     with pytest.raises(ValueError, match="capacitance_f"):
-        do.BusVoltageProcess(**{**BUS, "capacitance": -1.0}, lags=(0.01,))
+        loops.BusVoltageProcess(**{**BUS, "capacitance": -1.0}, lags=(0.01,))
 
 
 # --- study kind ------------------------------------------------------------------------

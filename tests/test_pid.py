@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybriddesign.control import damping_optimum as do
+from hybriddesign.control import loops
 from hybriddesign.control.lti import step_metrics
 from hybriddesign.control.pid import PID, PIDGains
 
@@ -101,7 +102,7 @@ def test_feedforward_adds_and_reset_clears():
 
 
 def test_gains_from_design():
-    rate = do.rate_loop(do.RateProcess(gain=40.0, torque_lag=0.03, filter_lags=(0.006,)), (0.35, 0.5, 0.5))
+    rate = loops.rate_loop(loops.RateProcess(gain=40.0, torque_lag=0.03, filter_lags=(0.006,)), (0.35, 0.5, 0.5))
     g = PIDGains.from_design(rate, tf=0.001, u_min=-1.0, u_max=1.0)
     assert (g.form, g.kp, g.ti, g.td, g.kff) == ("i_pd", rate.gain, rate.integral_time, rate.derivative_time,
                                                 rate.feedforward_gain)

@@ -12,6 +12,7 @@ import pydantic
 import pytest
 
 from hybriddesign import presets
+from hybriddesign.control import loops
 from hybriddesign.studies.kinds import passive
 from hybriddesign.studies.registry import RunContext, Study, kinds
 
@@ -43,7 +44,7 @@ def test_bus_pid_returns_to_the_reference_and_settles_where_the_plant_says(bus_p
     hw = {r: presets.load(*ref.split("/")) for r, ref in passive.BUS_PID_HARDWARE.items()}
     opt = passive.BusPidOptions()
     topo = passive.build(hw, opt)
-    speeds = [passive.held_point(topo, opt, 48.0, {"load_current": i, "load_conductance": 0.0}).outputs["speed_rpm"]
+    speeds = [loops.held_point(topo, 48.0, {"load_current": i, "load_conductance": 0.0}, opt.soc).outputs["speed_rpm"]
               for i in (0.0, 10.0)]
     assert m["speed_rise_rpm"] == pytest.approx(speeds[1] - speeds[0], abs=0.5)
     assert m["battery_peak_current_a"] < 1e-3  # SoC 0.1: the generator alone holds the bus, as in fig. 5.6
@@ -89,7 +90,7 @@ def test_bus_pid_sensitivity_is_complete_and_physical(bus_pid):
     table = bus_pid.tables["sensitivity"]
     assert len(table) == 2 * len(passive.BUS_PID_SENSITIVITY)
     assert "error" not in table.columns and "event" not in table.columns
-    inertia = table[table.parameter == "engine.inertia_kgm2"].set_index("factor")
+    inertia = table[table.parameter == "engine inertia"].set_index("factor")
     assert inertia.speed_drop_rpm[2.0] < bus_pid.metrics["speed_drop_rpm"] < inertia.speed_drop_rpm[0.5]
     assert set(bus_pid.figures) == {"fig_5_6"}
 
@@ -170,11 +171,11 @@ def test_fitted_commutation_drop_reaches_the_thesis_speed(power_unit):
 
 def test_a_load_beyond_the_sources_is_a_recorded_bus_collapse():
     """0.1 ohm at 50 V is 25 kW: the bus falls below the battery cut-off (12 x 3.5 V) and
-    the run records the event instead of NaN figures."""
+    the run records the event instead of NaN figures (the event policy of studies.common)."""
     result = _run("reproduce_power_unit_tests", loads_ohm=[0.1], sensitivity=False)
     m = result.metrics
     assert "out_of_range" in m["0p1ohm_event"] and "bus_voltage" in m["0p1ohm_event"]
-    assert 0.5 <= m["0p1ohm_bus_collapse_s"] < 5.0
+    assert 0.5 <= m["0p1ohm_event_time_s"] < 5.0
     assert all(not (isinstance(v, float) and math.isnan(v)) for v in m.values())
     assert "gave no speed_rpm" in result.tables["fit"].error[0]  # the fit reports it too
 

@@ -17,7 +17,9 @@ import pytest
 
 from hybriddesign import presets
 from hybriddesign.control import damping_optimum as do
+from hybriddesign.control import loops
 from hybriddesign.models import battery as bat
+from hybriddesign.powertrain import rigs
 from hybriddesign.powertrain import topologies as T
 from hybriddesign.studies import config
 from hybriddesign.studies.kinds import semi_active as sa
@@ -87,7 +89,7 @@ def test_buck_cascade_gains_are_the_damping_optimum_design(buck):
     and the voltage loop's T_e is the current loop's plus the voltage-side lags over D2 D3."""
     study, result = buck
     conv, rig = study.hardware["converter"], study.hardware["rig"]
-    design = sa.buck_cascade_design(conv, rig, (0.5, 0.5))
+    design = loops.buck_cascade_design(conv, rig, (0.5, 0.5))
     m = result.metrics
     assert m["current_loop_gain_per_a"] == pytest.approx(design.current.gain, rel=1e-12)
     assert m["voltage_loop_gain_a_per_v"] == pytest.approx(design.voltage.gain, rel=1e-12)
@@ -106,7 +108,7 @@ def test_buck_cascade_fit_of_the_lags_to_the_thesis_dip(buck):
     assert m["fit_voltage_dip_v"] == pytest.approx(0.9, rel=2e-3)
     assert m["fit_lag_scale"] == pytest.approx(1.70, rel=0.01)
     assert m["recovery_s"] < m["fit_recovery_s"] < 2.5e-3
-    rig = sa.scaled_lags(study.hardware["rig"], 2.0)
+    rig = study.hardware["rig"].scaled_lags(2.0)
     assert rig.sample_time == pytest.approx(2 * study.hardware["rig"].sample_time)
     assert rig.input_voltage == study.hardware["rig"].input_voltage
 
@@ -197,7 +199,7 @@ def test_large_signal_steady_state_error_near_the_thesis(sharing):
 def test_sensitivity_table_has_every_assumption_at_both_factors(buck, sharing):
     for (_, result), assumed in ((buck, sa.BUCK_ASSUMED), (sharing, sa.SHARING_ASSUMED)):
         table = result.tables["sensitivity"]
-        assert sorted(table["parameter"].unique()) == sorted(label for _, _, label in assumed)
+        assert sorted(table["parameter"].unique()) == sorted(p.label for p in assumed)
         assert sorted(table["factor"].unique()) == [0.5, 2.0]
         assert table.drop(columns=["parameter", "unit"]).notna().all().all()
 
@@ -216,7 +218,7 @@ def bus_side():
 def test_converter_reference_inverts_the_diode_and_limit(bus_side, current):
     """The reference the study starts from gives exactly the wanted current into 24 V."""
     conv, bus, battery, topo = bus_side
-    ref = sa.converter_reference(conv, bus, 24.0, current)
+    ref = rigs.converter_reference(conv, bus, 24.0, current)
     point = topo.steady_state({f"converter_ref_{k}": ref for k in range(1, 4)},
                               {"load_current": 3 * current, "load_conductance": 0.0}, soc=0.5,
                               guess={**{f"v_converter_{k}": ref for k in range(1, 4)}, "v_dc": 24.0})
@@ -226,10 +228,10 @@ def test_converter_reference_inverts_the_diode_and_limit(bus_side, current):
 
 def test_onset_soc_puts_the_battery_diode_threshold_at_the_given_voltage(bus_side):
     conv, bus, battery, _ = bus_side
-    soc = sa.onset_soc(battery, bus, 23.3)
+    soc = rigs.onset_soc(battery, bus, 23.3)
     assert float(bat.ocv(battery, soc)) - bus.diode_forward_voltage == pytest.approx(23.3, abs=1e-9)
     with pytest.raises(ValueError, match="battery_onset_v = 30"):
-        sa.onset_soc(battery, bus, 30.0)
+        rigs.onset_soc(battery, bus, 30.0)
 
 
 def test_semi_active_bus_power_balance_and_source(bus_side):
@@ -252,7 +254,7 @@ def test_semi_active_bus_power_balance_and_source(bus_side):
 def test_sensor_lag_wrapper_is_a_first_order_lag(bus_side):
     """``with_sensor_lags`` adds ``dy_m/dt = (y - y_m) / T`` and leaves the plant's rows alone."""
     _, _, _, topo = bus_side
-    plant = sa.with_sensor_lags(topo.plant, {"bus_voltage": 1e-3})
+    plant = rigs.with_sensor_lags(topo.plant, {"bus_voltage": 1e-3})
     assert plant.states[-1] == "bus_voltage_measured" and plant.outputs[-1] == "bus_voltage_measured"
     x = np.r_[24.5, 24.4, 24.3, 23.9, 0.7, 0.0, 23.0]
     u, d = np.full(3, 24.4), np.array([10.0, 0.0, 0.0])
@@ -264,7 +266,7 @@ def test_sensor_lag_wrapper_is_a_first_order_lag(bus_side):
 def test_load_sharing_design_uses_the_whole_branch_resistance():
     conv, bus = presets.load("dcdc", "ap-d5830a"), presets.load("bus", "thesis-semiactive-24v")
     rig = presets.load("load_sharing", "thesis-fig-5-10")
-    design = sa.load_sharing_design(conv, bus, rig, 4, (0.5, 0.5))
+    design = loops.load_sharing_design(conv, bus, rig, 4, (0.5, 0.5))
     t_sigma = rig.sensor_lag + rig.sample_time / 2 + (conv.output_resistance + bus.diode_resistance) * \
         bus.total_capacitance / 4
     t_eu = conv.time_constant

@@ -21,9 +21,10 @@ error; they share the characteristic polynomial of ``PI``/``PID`` and add the
 reference feed-forward ``K_FF = K_R T_FF / T_I`` with ``T_FF = T_e sqrt(1 - 2 D2)``
 (eq. 5.28, 5.33), which places the closed-loop zero ``1 + T_FF s``.
 
-Each thesis design returns a :class:`Design` whose ``ratios`` are those ACHIEVED
-on the process as described by its input (lags kept separate, no eq. 5.10
-approximation), so the effect of the design simplifications is visible.
+Each design returns a :class:`Design` whose ``ratios`` are those ACHIEVED on the
+process as described by its input (lags kept separate, no eq. 5.10 approximation),
+so the effect of the design simplifications is visible. The thesis' own loops (bus
+voltage, buck cascade, load sharing, rate and attitude) apply these rules in :mod:`.loops`.
 """
 
 from __future__ import annotations
@@ -36,8 +37,7 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 from scipy import optimize
 
-from hybriddesign.control.lti import lag_polynomial, step_response, trim
-from hybriddesign.models.params import Params, quantity
+from hybriddesign.control.lti import step_response, trim
 
 #: free controller parameters per structure
 STRUCTURES: dict[str, int] = {"PI": 2, "I+P": 2, "PID": 3, "I+PD": 3}
@@ -201,143 +201,6 @@ def pi_integrator_lag(gain: float, t_sum: float, ratios: Sequence[float]) -> tup
     d2, d3 = _ratios(ratios, 2)
     t_e = t_sum / (d2 * d3)
     return 1.0 / (gain * d2 * t_e), t_e
-
-
-# --- the thesis' loops ---------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class BusVoltageProcess(Params):
-    """Engine-generator-bus process of the DC-bus voltage loop (fig. 5.4, eq. 5.3-5.8)."""
-
-    torque_gain: float = quantity("nm", gt=0, doc="K_MT: engine torque per unit throttle command at the operating point")
-    inertia: float = quantity("kgm2", gt=0, doc="J: inertia at the engine shaft")
-    emf_constant: float = quantity("vs_per_rad", gt=0, doc="K_EQ: DC-equivalent generator EMF per generator speed")
-    resistance: float = quantity("ohm", gt=0, doc="R_EQ: DC-equivalent generator + rectifier resistance")
-    inductance: float = quantity("h", ge=0, doc="L_EQ: DC-equivalent generator inductance")
-    capacitance: float = quantity("f", gt=0, doc="C_DC: bus capacitance")
-    lags: tuple = quantity("s", gt=0, doc="small lags summed into T_SigmaICE: throttle servo, torque development, dead time, sampling (eq. 5.3-5.4)")
-    gear_ratio: float = quantity("1", 1.0, gt=0, doc="i_g: engine speed / generator speed")
-
-
-def bus_voltage_model(process: BusVoltageProcess) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Throttle -> bus voltage ``(num, den, K_PV, T_PV)`` of eq. 5.5 with eq. 5.6-5.8, 5.14-5.15.
-
-    ``G_p = K_MT / (K_PV s prod(1 + T_i s) (1 + T_PV s + T_PV T_EQ s^2))``,
-    ``K_PV = (J + K*^2 C) / K*``, ``T_PV = J C R / (J + K*^2 C)``, ``K* = K_EQ / i_g``.
-    """
-    k_star = process.emf_constant / process.gear_ratio
-    stiffness = process.inertia + k_star**2 * process.capacitance
-    k_pv = stiffness / k_star
-    t_pv = process.inertia * process.capacitance * process.resistance / stiffness
-    t_eq = process.inductance / process.resistance
-    den = P.polymul(P.polymul([0.0, k_pv], lag_polynomial(process.lags)), [1.0, t_pv, t_pv * t_eq])
-    return np.array([process.torque_gain]), den, k_pv, t_pv
-
-
-def bus_voltage_pid(process: BusVoltageProcess, ratios: Sequence[float] = (OPTIMAL,) * 3) -> Design:
-    """DC-bus voltage PID through the engine throttle (eq. 5.9-5.15).
-
-    Designed on the eq. 5.10 approximation (``T_PV >> T_EQ``) with the lags summed
-    into ``T_SigmaICE`` (eq. 5.3); the achieved ratios are those of the full eq. 5.5.
-    Gain K_R in throttle units per volt.
-    """
-    num, den, k_pv, t_pv = bus_voltage_model(process)
-    k_r, t_i, t_d = pid_integrator_two_lags(process.torque_gain / k_pv, t_pv, sum(process.lags), ratios)
-    return make_design("PID", k_r, t_i, t_d, num, den, ratios)
-
-
-@dataclass(frozen=True)
-class BuckProcess(Params):
-    """Averaged buck converter for the cascade voltage/current PI (sec. 5.4.1, fig. 5.7)."""
-
-    input_voltage: float = quantity("v", gt=0, doc="v_in: input (rectified bus) voltage")
-    inductance: float = quantity("h", gt=0, doc="L: converter inductance")
-    inductor_resistance: float = quantity("ohm", gt=0, doc="R_L: inductor and switch resistance")
-    capacitance: float = quantity("f", gt=0, doc="C_out: output capacitance")
-    current_lags: tuple = quantity("s", gt=0, doc="PWM first-order lag, current sensing, sampling")
-    voltage_lags: tuple = quantity("s", gt=0, doc="voltage sensing and sampling lags")
-
-
-def buck_cascade_pi(
-    process: BuckProcess,
-    current_ratios: Sequence[float] = (OPTIMAL,) * 2,
-    voltage_ratios: Sequence[float] = (OPTIMAL,) * 2,
-) -> CascadeDesign:
-    """Buck converter voltage/current cascade PI (sec. 5.4.1; the thesis gives no formulas).
-
-    Current loop: duty -> inductor current ``(v_in/R_L) / (1 + (L/R_L) s)`` times the
-    current lags, PI by :func:`pi_two_lags` (output voltage taken as a disturbance).
-    Voltage loop: the current loop as ``1/(1 + T_ei s)`` (eq. 5.16) into the capacitor
-    ``1/(C s)`` with the voltage lags, PI by :func:`pi_integrator_lag` with
-    ``T = T_ei + sum(voltage lags)`` (load current as a disturbance).
-    Current gain in duty per ampere, voltage gain in amperes per volt.
-    """
-    p = process
-    k_i, t_l = p.input_voltage / p.inductor_resistance, p.inductance / p.inductor_resistance
-    kr_i, ti_i = pi_two_lags(k_i, t_l, sum(p.current_lags), current_ratios)
-    den_i = P.polymul([1.0, t_l], lag_polynomial(p.current_lags))
-    current = make_design("PI", kr_i, ti_i, 0.0, [k_i], den_i, current_ratios)
-
-    t_ei = current.equivalent_time
-    kr_u, ti_u = pi_integrator_lag(1.0 / p.capacitance, t_ei + sum(p.voltage_lags), voltage_ratios)
-    den_u = P.polymul([0.0, p.capacitance], lag_polynomial((t_ei, *p.voltage_lags)))
-    voltage = make_design("PI", kr_u, ti_u, 0.0, [1.0], den_u, voltage_ratios)
-    return CascadeDesign(current, voltage)
-
-
-@dataclass(frozen=True)
-class LoadSharingProcess(Params):
-    """Parallel buck converters feeding the DC bus through blocking diodes (eq. 5.17)."""
-
-    converter_lag: float = quantity("s", gt=0, doc="T_eu: equivalent lag of each voltage-controlled converter")
-    diode_resistance: float = quantity("ohm", gt=0, doc="r_d: blocking diode dynamic resistance")
-    capacitance: float = quantity("f", gt=0, doc="C_dc: DC bus capacitance")
-    converters: float = quantity("count", gt=0, integer=True, doc="nu_conv: number of parallel converters")
-    sensor_lag: float = quantity("s", gt=0, doc="T_dc: bus voltage sensor (and sampling) lag")
-
-
-def load_sharing_pi(process: LoadSharingProcess, ratios: Sequence[float] = (OPTIMAL,) * 2) -> Design:
-    """Centralised load-sharing PI on the bus voltage (eq. 5.17-5.21).
-
-    ``T_Sigma_dc = T_dc + r_d C_dc / nu`` (the thesis prints a product; the lags add).
-    Unit-gain process from the converters' voltage-reference offset to the measured
-    bus voltage. Achieved ratios with the three lags kept separate.
-    """
-    p = process
-    t_charge = p.diode_resistance * p.capacitance / p.converters
-    k_r, t_i = pi_two_lags(1.0, p.converter_lag, p.sensor_lag + t_charge, ratios)
-    den = lag_polynomial((p.converter_lag, t_charge, p.sensor_lag))
-    return make_design("PI", k_r, t_i, 0.0, [1.0], den, ratios)
-
-
-@dataclass(frozen=True)
-class RateProcess(Params):
-    """One multirotor axis from normalised command to angular rate (sec. 5.5.1)."""
-
-    gain: float = quantity("rad_per_s2", gt=0, doc="K_P = M_max / J: angular acceleration per unit command")
-    torque_lag: float = quantity("s", gt=0, doc="T_P (T_m): lag between command and torque")
-    filter_lags: tuple = quantity("s", gt=0, doc="roll-off and feedback filter lags, summed into T_Sigma0 (eq. 5.22)")
-
-
-def rate_loop(process: RateProcess, ratios: Sequence[float] = (OPTIMAL,) * 3) -> Design:
-    """Rate loop I+PD with reference feed-forward (eq. 5.22-5.28)."""
-    num = [process.gain]
-    den = P.polymul([0.0, 1.0, process.torque_lag], lag_polynomial(process.filter_lags))
-    k_r, t_i, t_d = pid_integrator_two_lags(process.gain, process.torque_lag, sum(process.filter_lags), ratios)
-    return make_design("I+PD", k_r, t_i, t_d, num, den, ratios)
-
-
-def attitude_loop(rate: Design, lags: Sequence[float] = (), ratios: Sequence[float] = (OPTIMAL,) * 2) -> Design:
-    """Attitude loop I+P with reference feed-forward (eq. 5.29-5.33).
-
-    Designed on the rate loop as ``1/(1 + T_er s)`` (eq. 5.29) plus the summed
-    ``lags`` [s]; the achieved ratios use the rate loop's full characteristic
-    polynomial ``1/A_cr(s)`` (its feed-forward zero left out) and the lags.
-    """
-    k_r, t_i = pi_integrator_lag(1.0, rate.equivalent_time + sum(lags), ratios)
-    den = P.polymul(P.polymul([0.0, 1.0], rate.characteristic), lag_polynomial(lags))
-    return make_design("I+P", k_r, t_i, 0.0, [1.0], den, ratios)
 
 
 # --- numeric design for a rational process -------------------------------------------

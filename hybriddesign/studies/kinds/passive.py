@@ -6,13 +6,13 @@ Both close the bus-voltage loop through the engine throttle on
 12S battery behind its blocking diode, bus capacitor), with the controller designed by
 the damping optimum on the process linearised from the same plant (eq. 5.3-5.15).
 
-Controller designs (option ``design``):
+Controller designs (option ``design``, :func:`hybriddesign.control.loops.bus_voltage_design`):
 
 * ``"numeric_pid"`` (default): PID whose closed loop on the full linearised process
   (eq. 5.5: integrator, throttle servo, combustion dead time, sampling and sensor lags
   kept separate, and the electrical term ``1 + T_PV s + T_PV T_EQ s^2``) has the
   damping-optimum ratios D2 = D3 = D4 = 0.5 (:func:`damping_optimum.design_numeric`).
-* ``"thesis_pid"``: the closed-form rule eq. 5.11-5.13 (:func:`damping_optimum.bus_voltage_pid`),
+* ``"thesis_pid"``: the closed-form rule eq. 5.11-5.13 (:func:`loops.bus_voltage_pid`),
   which treats ``T_PV`` and ``T_SigmaICE`` as the two lags of a symmetric-optimum-like
   process. With this hardware ``T_PV = J C R / (J + K^2 C)`` is about 0.4 ms against
   ``T_SigmaICE`` of about 90 ms; the rule then puts ``T_e = T_I`` near ``T_PV / 0.125``
@@ -38,22 +38,21 @@ import dataclasses
 import math
 from typing import Literal
 
-import casadi as ca
 import numpy as np
 import pandas as pd
 import pydantic
 
 from hybriddesign.control import damping_optimum as do
-from hybriddesign.control.pid import PIDGains, pid_law
-from hybriddesign.models import engine as engine_model
+from hybriddesign.control import loops
+from hybriddesign.control.pid import PIDGains
 from hybriddesign.models import rectifier as rectifier_model
 from hybriddesign.powertrain import topologies
 from hybriddesign.powertrain.plant import SteadyState
 from hybriddesign.report.plots import axis_label, new_figure
-from hybriddesign.sim import metrics, profiles
-from hybriddesign.sim.controllers import Controller
+from hybriddesign.sim import profiles
 from hybriddesign.sim.simulate import SimResult, simulate
-from hybriddesign.studies import fitting
+from hybriddesign.studies import common
+from hybriddesign.studies.common import Assumed
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
 
 HARDWARE = {
@@ -65,7 +64,7 @@ HARDWARE = {
 }
 # Fig. 5.6 is a chapter-5 simulation of the thesis' own model, whose bridge is eq. 3.131.
 BUS_PID_HARDWARE = {**HARDWARE, "rectifier": "rectifier/thesis-eq-3-131"}
-Design = Literal["numeric_pid", "thesis_pid", "pi_summed"]
+Design = Literal[loops.BUS_DESIGNS]
 ML_PER_MIN = 6.0e7  # m^3/s -> ml/min
 THESIS_SPEED_DROP_RPM = 45.0  # sec. 5.3, fig. 5.6
 THESIS_LOADED_SPEED_RPM = 13750.0  # sec. 6.2.2: "between 13500 rpm and 14000 rpm" at medium-high and high load
@@ -86,7 +85,7 @@ class LoopOptions(pydantic.BaseModel):
     newton_iterations: int = pydantic.Field(8, ge=1, le=50, description="Newton iterations per implicit step")
     engine_model: Literal["single_map", "mvem"] = "single_map"
     sensitivity: bool = pydantic.Field(True, description="re-run at 0.5x and 2x each assumed parameter")
-    fit_to_thesis: bool = pydantic.Field(True, description="also fit one omitted parameter to a thesis figure (fitting module)")
+    fit_to_thesis: bool = pydantic.Field(True, description="also fit one omitted parameter to a thesis figure (studies.common.fit)")
 
     @pydantic.model_validator(mode="after")
     def _whole_steps(self) -> "LoopOptions":
@@ -105,77 +104,14 @@ def build(hardware, opt: LoopOptions) -> topologies.Topology:
     return topologies.passive(*(hardware[r] for r in roles), engine_model=opt.engine_model)
 
 
-def bus_process(hardware, point: SteadyState, lags: tuple[float, ...]) -> do.BusVoltageProcess:
-    """The eq. 5.5 process at a steady state of the passive plant (fig. 5.4, eq. 5.3-5.8).
-
-    ``K_MT`` from the engine's single-map linearisation (fig. 3.23), ``K_EQ = dE/dw``
-    and ``R_EQ = -dv/di`` of the generator-rectifier DC equivalent (eq. 3.130-3.131,
-    including the commutation overlap), ``L_EQ`` the generator inductance, ``C_DC`` the
-    bus capacitance, ``J`` engine plus generator rotor. ``lags`` [s] are added to the
-    throttle servo and the combustion dead time ``60/n`` (eq. 3.39) in ``T_SigmaICE``.
-    """
-    e, g, r = hardware["engine"], hardware["generator"], hardware["rectifier"]
-    speed, current = point.states["speed"], point.states["generator_current"]
-    w, i = ca.SX.sym("w"), ca.SX.sym("i")
-    v = rectifier_model.generator_rectifier_dc(g, r, w, i)["voltage"]
-    k_eq, r_eq = (float(x) for x in ca.Function("dv", [w, i], [ca.jacobian(v, w), -ca.jacobian(v, i)])(speed, current))
-    throttle = min(max(point.inputs["throttle_cmd"], 0.0), 1.0)
-    torque_gain = engine_model.linearise(e, throttle, speed).torque_gain
-    all_lags = (e.servo_time_constant, float(engine_model.dead_time(speed)), *(t for t in lags if t > 0))
-    return do.BusVoltageProcess(torque_gain=torque_gain, inertia=e.inertia + g.inertia, emf_constant=k_eq,
-                                resistance=r_eq, inductance=g.inductance, capacitance=hardware["bus"].total_capacitance,
-                                lags=all_lags)
-
-
-def design_controller(process: do.BusVoltageProcess, design: str, ratio: float) -> do.Design:
-    """The bus-voltage controller by the chosen rule (module doc); gain in throttle per volt."""
-    if design == "thesis_pid":
-        return do.bus_voltage_pid(process, (ratio,) * 3)
-    num, den, k_pv, t_pv = do.bus_voltage_model(process)
-    if design == "numeric_pid":
-        return do.design_numeric(num, den, "PID", (ratio,) * 3)
-    kp, ti = do.pi_integrator_lag(process.torque_gain / k_pv, t_pv + sum(process.lags), (ratio,) * 2)
-    return do.make_design("PI", kp, ti, 0.0, num, den, (ratio,) * 2)
-
-
-def bus_controller(gains: PIDGains, period: float, sensor_lag: float, reference: float,
-                   integral: float) -> Controller:
-    """Throttle PID on the bus voltage seen through a first-order sensor lag.
-
-    The sensor ``T_s dv_f/dt = v - v_f`` is discretised by backward Euler at the
-    controller's sample time (``v_f += dt / (T_s + dt) (v - v_f)``; ``T_s = 0`` passes
-    the measurement through), then :func:`pid_law` acts on ``v_f``. State
-    ``[v_f, integral, derivative, x_prev]``; ``integral`` preloads the integrator.
-    """
-    a = period / (sensor_lag + period)
-
-    def update(state, signals):
-        filtered = state[0] + a * (signals[0] - state[0])
-        u, nxt = pid_law(gains, period, state[1:], reference, filtered)
-        return [u], [filtered, *nxt]
-
-    def initial(signals):
-        return np.array([signals[0], integral, 0.0, reference - signals[0]], dtype=float)
-
-    return Controller("bus_voltage_pid", period, ("bus_voltage",), ("throttle_cmd",), 4, update, initial)
-
-
 def voltage_loop(hardware, opt: LoopOptions, reference: float, design_load: dict) -> tuple:
     """Topology, design point (bus at ``reference`` under ``design_load``), process, design, gains."""
     topo = build(hardware, opt)
-    point = held_point(topo, opt, reference, design_load)
-    process = bus_process(hardware, point, (opt.period_s, opt.sensor_lag_s))
-    design = design_controller(process, opt.design, opt.ratios)
+    point = loops.held_point(topo, reference, design_load, opt.soc)
+    process = loops.bus_process(hardware, point, (opt.period_s, opt.sensor_lag_s))
+    design = loops.bus_voltage_design(process, opt.design, opt.ratios)
     gains = PIDGains.from_design(design, tf=opt.period_s if design.derivative_time > 0 else 0.0, u_min=0.0, u_max=1.0)
     return topo, point, process, design, dataclasses.replace(gains, kp=gains.kp * opt.gain_scale)
-
-
-def held_point(topo: topologies.Topology, opt: LoopOptions, reference: float, load: dict) -> SteadyState:
-    """Steady state with the bus held at ``reference`` by the throttle (search started at that bus voltage)."""
-    full = topo.plant.unpack("disturbances", topo.plant.pack("disturbances", load))
-    current = full["load_current"] + full["load_conductance"] * reference + full["load_power"] / reference
-    return topo.steady_state({"throttle_cmd": 0.3}, load, soc=opt.soc, targets={"bus_voltage": reference},
-                             solve_for=["throttle_cmd"], guess={"v_bus": reference, "generator_current": current})
 
 
 def run_loop(hardware, opt: LoopOptions, topo, start: SteadyState, gains: PIDGains, reference: float,
@@ -183,66 +119,16 @@ def run_loop(hardware, opt: LoopOptions, topo, start: SteadyState, gains: PIDGai
     """Closed loop from the steady state ``start``; the bus leaving [battery cut-off, capacitor
     rating] is an event (bus collapse), as is any unconverged step."""
     battery, bus = hardware["battery"], hardware["bus"]
-    controller = bus_controller(gains, opt.period_s, opt.sensor_lag_s, reference, start.inputs["throttle_cmd"])
+    controller = loops.bus_controller(gains, opt.period_s, opt.sensor_lag_s, reference, start.inputs["throttle_cmd"])
     floor = battery.cutoff_voltage * battery.cells_series
     return simulate(topo.plant, start.states, [controller], profile, t_end, step=opt.step_s, method="backward_euler",
                     newton_iterations=opt.newton_iterations, u0=start.inputs,
                     limits={"bus_voltage": (floor, bus.rated_voltage)})
 
 
-def scaled(hardware, role: str, field: str, factor: float) -> dict:
-    """``hardware`` with one parameter (a number or a table of numbers) times ``factor``."""
-    value = getattr(hardware[role], field)
-    new = tuple(factor * x for x in value) if isinstance(value, tuple) else factor * value
-    return {**hardware, role: hardware[role].replace(**{field: new})}
-
-
-def sensitivity_rows(hardware, opt, parameters, figures, factors=(0.5, 2.0)) -> list[dict]:
-    """``figures(hardware, opt)`` (a dict) at each ``parameter x factor``, one row each.
-
-    ``parameters``: ``(role, field, edge name, reason)``; role ``"options"`` scales an option.
-    A run that fails is a row with its error, not a crash.
-    """
-    rows = []
-    for role, field, edge, reason in parameters:
-        for factor in factors:
-            if role == "options":
-                hw, o = hardware, type(opt).model_validate({**opt.model_dump(), field: factor * getattr(opt, field)})
-            else:
-                hw, o = scaled(hardware, role, field, factor), opt
-            row = {"parameter": f"{role}.{edge}", "factor": factor, "why": reason}
-            try:
-                row.update(figures(hw, o))
-            except (RuntimeError, ValueError) as exc:
-                row["error"] = str(exc).splitlines()[0][:200]
-            rows.append(row)
-    return rows
-
-
-def fit_parameter(hardware, opt, figures, role: str, field: str, metric: str, target: float,
-                  bracket: tuple[float, float] = (0.25, 16.0)) -> dict:
-    """The factor on ``role.field`` at which ``figures(hardware, opt)[metric]`` equals ``target``.
-
-    :func:`fitting.fit_factor`, each evaluation a full closed-loop run. Returns
-    ``factor``, the parameter's value (SI) and the figures there, or ``error`` when the
-    target is outside what the bracket reaches or a run on the way ended with an event.
-    """
-    def run(factor):
-        out = figures(scaled(hardware, role, field, factor), opt)
-        if metric not in out:
-            raise ValueError(f"the run at {role}.{field} x {factor:.3g} gave no {metric}: {out.get('event')}")
-        return out
-
-    try:
-        factor = fitting.fit_factor(lambda f: run(f)[metric], target, bracket, name=metric)
-    except (ValueError, RuntimeError) as exc:
-        return {"error": str(exc).splitlines()[0][:300]}
-    return {"factor": factor, "value": factor * getattr(hardware[role], field), **run(factor)}
-
-
-def design_metrics(process: do.BusVoltageProcess, design: do.Design) -> dict[str, float]:
+def design_metrics(process: loops.BusVoltageProcess, design: do.Design) -> dict[str, float]:
     """Controller gains (K_R per volt), achieved T_e, and the process' R_EQ and T_PV."""
-    t_pv = do.bus_voltage_model(process)[3]
+    t_pv = loops.bus_voltage_model(process)[3]
     return {"controller_kp_per_v": design.gain, "controller_ti_s": design.integral_time,
             "controller_td_s": design.derivative_time, "controller_te_s": design.equivalent_time,
             "process_resistance_ohm": process.resistance, "process_t_pv_s": t_pv,
@@ -273,13 +159,14 @@ class BusPidOptions(LoopOptions):
 
 
 BUS_PID_SENSITIVITY = (
-    ("engine", "inertia", "inertia_kgm2", "assumed (CAD value not given)"),
-    ("generator", "inertia", "inertia_kgm2", "assumed (not in the thesis)"),
-    ("bus", "capacitance", "capacitance_uf", "capacitor count assumed (table 6.1: 1200 uF each)"),
-    ("engine", "servo_time_constant", "servo_time_constant_s", "assumed (sec. 4.1.1 gives no value)"),
-    ("options", "sensor_lag_s", "sensor_lag_s", "assumed (fig. 5.4 names the lag, no value)"),
-    ("rectifier", "diode_resistance", "diode_resistance_mohm", "assumed; stands in for wiring resistance"),
-    ("generator", "inductance", "inductance_uh", "measured; current dynamics, and the commutation drop when commutation_scale > 0"),
+    Assumed("engine", "inertia", "engine inertia", "assumed (CAD value not given)"),
+    Assumed("generator", "inertia", "generator rotor inertia", "assumed (not in the thesis)"),
+    Assumed("bus", "capacitance", "bus capacitance", "capacitor count assumed (table 6.1: 1200 uF each)"),
+    Assumed("engine", "servo_time_constant", "throttle servo lag", "assumed (sec. 4.1.1 gives no value)"),
+    Assumed("options", "sensor_lag_s", "bus voltage sensor lag", "assumed (fig. 5.4 names the lag, no value)"),
+    Assumed("rectifier", "diode_resistance", "rectifier diode resistance", "assumed; stands in for wiring resistance"),
+    Assumed("generator", "inductance", "generator inductance",
+            "measured; current dynamics, and the commutation drop when commutation_scale > 0"),
 )
 
 
@@ -287,37 +174,34 @@ def load_step(hardware, opt: BusPidOptions) -> tuple[SimResult, dict]:
     """Closed-loop run of the load step, and its figures with the design's (:func:`design_metrics`)."""
     current = lambda amps: {"load_current": amps, "load_conductance": 0.0}  # noqa: E731
     topo, _, process, design, gains = voltage_loop(hardware, opt, opt.reference_v, current(opt.load_after_a))
-    start = held_point(topo, opt, opt.reference_v, current(opt.load_before_a))
+    start = loops.held_point(topo, opt.reference_v, current(opt.load_before_a), opt.soc)
     profile = {"load_current": profiles.step(opt.step_time_s, opt.load_before_a, opt.load_after_a),
                "load_conductance": 0.0}
     run = run_loop(hardware, opt, topo, start, gains, opt.reference_v, profile, opt.t_end_s)
     # the load step as a shaft-torque step P / w on J, before the throttle acts
     step_torque = opt.reference_v * (opt.load_after_a - opt.load_before_a) / start.states["speed"]
     deceleration = {"initial_deceleration_rpm_per_s": step_torque / process.inertia * topologies.RPM}
-    return run, {**step_figures(run, opt), **design_metrics(process, design), **deceleration}
+    figures = common.figures_of(run, lambda r: step_figures(r, opt))
+    return run, {**figures, **design_metrics(process, design), **deceleration}
 
 
 def step_figures(run: SimResult, opt: BusPidOptions) -> dict:
-    """The fig. 5.6 figures of a run (definitions in :func:`reproduce_dc_bus_pid`)."""
-    if not run.completed:
-        event = run.events[0]
-        return {"event": f"{event.kind} at {event.time:.3f} s: {event.message}"}
+    """The fig. 5.6 figures of a completed run (definitions in :func:`reproduce_dc_bus_pid`)."""
     f, t0 = run.frame, opt.step_time_s
     before = f[f.index < t0].iloc[-1]
     after = f[f.index >= t0]
     final_speed = float(f.speed_rpm[f.index >= f.index[-1] - opt.period_s].mean())
-    out = {
-        "speed_drop_rpm": float(before.speed_rpm - after.speed_rpm.min()),
-        **metrics.settling_time(f, "speed_rpm", t0, final_speed, opt.speed_band_rpm, "speed_recovery_s"),
-        **metrics.dip(f, "bus_voltage", t0, "voltage_dip_v"),
-        **metrics.recovery_time(f, "bus_voltage", t0, opt.reference_v, opt.voltage_band_v, "voltage_dip_duration_s"),
+    return {
+        **common.step_figures(f, "speed_rpm", t0, reference=final_speed, settling_band=opt.speed_band_rpm,
+                              names={"dip": "speed_drop_rpm", "settling": "speed_recovery_s"}),
+        **common.step_figures(f, "bus_voltage", t0, reference=opt.reference_v, recovery_band=opt.voltage_band_v,
+                              names={"recovery": "voltage_dip_duration_s"}),
         "speed_rise_rpm": float(f.speed_rpm.iloc[-1] - before.speed_rpm),
         "throttle_min": float(after.throttle_cmd.min()),
         "throttle_max": float(after.throttle_cmd.max()),
         "battery_peak_current_a": float(after.battery_current.max()),
         "bus_voltage_end_v": float(f.bus_voltage.iloc[-1]),
     }
-    return out
 
 
 @register("reproduce_dc_bus_pid", options=BusPidOptions, hardware=BUS_PID_HARDWARE)
@@ -345,32 +229,25 @@ def reproduce_dc_bus_pid(study: Study, ctx: RunContext) -> StudyResult:
     with ctx.stage("load step"):
         run, figures = load_step(hardware, opt)
     ctx.record_solver("simulate", method="backward_euler", step_s=opt.step_s, newton_iterations=opt.newton_iterations)
-    rows = []
+    tables = {}
     if opt.sensitivity:
         with ctx.stage("sensitivity"):
-            rows = sensitivity_rows(hardware, opt, BUS_PID_SENSITIVITY, lambda hw, o: load_step(hw, o)[1])
-    tables = {"sensitivity": pd.DataFrame(rows)} if rows else {}
+            tables["sensitivity"] = common.sensitivity(BUS_PID_SENSITIVITY, hardware, opt,
+                                                       lambda hw, o: load_step(hw, o)[1], (0.5, 2.0))
     metrics_out = {**figures, "design": opt.design}
     notes = [bus_pid_note(figures, opt, hardware)]
     if opt.fit_to_thesis:
         with ctx.stage("fit"):
-            fitted = fit_parameter(hardware, opt, lambda hw, o: load_step(hw, o)[1], "engine", "inertia",
-                                     "speed_drop_rpm", THESIS_SPEED_DROP_RPM)
+            fitted = common.fit_parameter(hardware, "engine", "inertia", lambda hw: load_step(hw, opt)[1],
+                                          "speed_drop_rpm", THESIS_SPEED_DROP_RPM)
         tables["fit"] = pd.DataFrame([fitted])
-        metrics_out.update(fit_metrics(fitted, "engine_inertia_kgm2", FIT_BUS_PID))
+        metrics_out.update(common.fit_metrics(fitted, "engine_inertia_kgm2", FIT_BUS_PID))
         notes.append(fit_inertia_note(fitted, hardware))
     tables["record"] = run.frame.reset_index()
     return StudyResult(metrics=metrics_out, tables=tables, figures={"fig_5_6": step_figure(run, opt)}, notes=notes)
 
 
 FIT_BUS_PID = ("speed_recovery_s", "voltage_dip_v", "voltage_dip_duration_s")
-
-
-def fit_metrics(fitted: dict, name: str, keys: tuple[str, ...], tag: str = "") -> dict:
-    """``fit_<name>`` and ``fit_<tag><key>`` for the figures at the fitted value (nothing if unsolved)."""
-    if "error" in fitted:
-        return {}
-    return {f"fit_{name}": fitted["value"], **{f"fit_{tag}{k}": fitted[k] for k in keys if k in fitted}}
 
 
 def fit_inertia_note(fitted: dict, hardware) -> str:
@@ -460,10 +337,11 @@ class PowerUnitOptions(LoopOptions):
 
 
 POWER_UNIT_SENSITIVITY = (
-    ("battery", "resistance_points", "resistance_points_mohm", "assumed shape and level (fig. 4.23 not in the text)"),
-    ("rectifier", "diode_resistance", "diode_resistance_mohm", "assumed; stands in for wiring resistance"),
-    ("bus", "diode_resistance", "diode_resistance_mohm", "assumed blocking-diode slope resistance"),
-    ("generator", "inductance", "inductance_uh", "measured; current dynamics, and the commutation drop when commutation_scale > 0"),
+    Assumed("battery", "resistance_points", "battery resistance", "assumed shape and level (fig. 4.23 not in the text)"),
+    Assumed("rectifier", "diode_resistance", "rectifier diode resistance", "assumed; stands in for wiring resistance"),
+    Assumed("bus", "diode_resistance", "blocking diode resistance", "assumed blocking-diode slope resistance"),
+    Assumed("generator", "inductance", "generator inductance",
+            "measured; current dynamics, and the commutation drop when commutation_scale > 0"),
 )
 
 
@@ -485,10 +363,12 @@ def resistor_runs(hardware, opt: PowerUnitOptions, loads) -> dict[float, SimResu
 
 
 def load_figures(run: SimResult, hardware, opt: PowerUnitOptions) -> dict:
-    """Means over the last ``average_s`` of a run (or the event that ended it)."""
-    if not run.completed:
-        event = run.events[0]
-        return {"bus_collapse_s": float(event.time), "event": f"{event.kind}: {event.message}"}
+    """Means over the last ``average_s`` of a run (or the event that ended it: :func:`common.figures_of`)."""
+    return common.figures_of(run, lambda r: load_means(r, hardware, opt))
+
+
+def load_means(run: SimResult, hardware, opt: PowerUnitOptions) -> dict:
+    """Means over the last ``average_s`` of a completed run."""
     f = run.frame[run.frame.index >= run.frame.index[-1] - opt.average_s]
     v = f.bus_voltage
     fuel = f.fuel_mass_flow / hardware["engine"].fuel_density * ML_PER_MIN
@@ -518,7 +398,7 @@ def reproduce_power_unit_tests(study: Study, ctx: RunContext) -> StudyResult:
     the reference (above about 1700 W the engine saturates at full throttle and the
     bus falls until the battery diode conducts, which no equilibrium at 50 V allows).
     A load the sources cannot hold ends its run with an event (``L_event``,
-    ``L_bus_collapse_s``) instead of figures.
+    ``L_event_time_s``: the event policy of :mod:`hybriddesign.studies.common`) instead of figures.
     """
     opt: PowerUnitOptions = study.options
     hardware = dict(study.hardware)
@@ -529,23 +409,19 @@ def reproduce_power_unit_tests(study: Study, ctx: RunContext) -> StudyResult:
     out = {f"{load_tag(r['load_ohm'])}_{k}": v for r in rows for k, v in r.items() if k != "load_ohm"}
     out.update(headline(rows))
     tables = {"loads": pd.DataFrame(rows)}
+    peak = min(opt.loads_ohm)
+    at_peak = lambda hw, o: load_figures(resistor_runs(hw, o, [peak])[peak], hw, o)  # noqa: E731
     if opt.sensitivity:
-        peak = min(opt.loads_ohm)
         with ctx.stage("sensitivity"):
-            sens = sensitivity_rows(hardware, opt, POWER_UNIT_SENSITIVITY,
-                                    lambda hw, o: load_figures(resistor_runs(hw, o, [peak])[peak], hw, o))
-        tables["sensitivity"] = pd.DataFrame(sens)
+            tables["sensitivity"] = common.sensitivity(POWER_UNIT_SENSITIVITY, hardware, opt, at_peak, (0.5, 2.0))
     notes = [power_unit_note(rows, opt), speed_note(rows, hardware)]
     if opt.fit_to_thesis:
-        peak = min(opt.loads_ohm)
         with ctx.stage("fit"):
-            fitted = fit_parameter(hardware, opt,
-                                     lambda hw, o: load_figures(resistor_runs(hw, o, [peak])[peak], hw, o),
-                                     "rectifier", "commutation_scale", "speed_rpm", THESIS_LOADED_SPEED_RPM,
-                                     bracket=(1.0, 8.0))
+            fitted = common.fit_parameter(hardware, "rectifier", "commutation_scale", lambda hw: at_peak(hw, opt),
+                                          "speed_rpm", THESIS_LOADED_SPEED_RPM, bracket=(1.0, 8.0))
         tables["fit"] = pd.DataFrame([fitted])
         keys = ("generator_current_a", "battery_current_a", "generator_power_w", "total_power_w", "fuel_ml_per_min")
-        out.update(fit_metrics(fitted, "commutation_scale", keys, tag=f"{load_tag(peak)}_"))
+        out.update(common.fit_metrics(fitted, "commutation_scale", keys, tag=f"{load_tag(peak)}_"))
         notes.append(fit_scale_note(fitted, peak))
     return StudyResult(metrics=out, tables=tables, figures={"power_split": power_split_figure(rows)}, notes=notes)
 

@@ -1,0 +1,184 @@
+"""What the reproduction kinds share: one sensitivity table, one step-figure helper, one fit, one event policy.
+
+Event policy (every kind): a simulation that ends in an event (bus collapse, a
+non-finite state, an unconverged step) is an answer, not a crash. Its figures are
+replaced by :func:`event_figures` (``event``: what, when and the simulator's message;
+``event_time_s``), recorded under the run's prefix in the metrics and tables; the notes
+say the run stopped, figures derived from the missing ones are left out, and the study
+carries on. A fit whose evaluation ends in an event, and a sensitivity row whose run
+fails, record the message as ``error`` in their table row.
+
+Sensitivity (:func:`sensitivity`): each assumed parameter (an :class:`Assumed`,
+``role.field`` of the hardware or, with role ``"options"``, a study option) times each
+factor, one row with ``parameter``, ``why``, ``factor``, ``value`` and ``unit`` (edge
+units) and the figures of the modified run.
+
+Fit (:func:`fit`, :func:`fit_parameter`, :func:`fit_metrics`): the factor at which one
+figure equals the thesis' (:func:`hybriddesign.identify.fitting.fit_factor`), the figures
+there, and their metrics ``fit_<name>`` (the fitted value) and ``fit_<tag><figure>``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
+
+import pandas as pd
+import pydantic
+
+from hybriddesign.identify.fitting import fit_factor
+from hybriddesign.models.params import from_si
+from hybriddesign.sim import metrics
+from hybriddesign.sim.simulate import SimResult
+
+STEP_NAMES = {"dip": "voltage_dip_v", "recovery": "recovery_s", "settling": "settling_s"}
+FAILURES = (RuntimeError, ValueError)
+
+
+# --- event policy -------------------------------------------------------------------------
+
+
+def event_figures(run: SimResult) -> dict[str, Any]:
+    """``event`` ("<kind> at <t> s: <message>") and ``event_time_s`` of a run that ended in an event."""
+    event = run.events[0]
+    return {"event": f"{event.kind} at {event.time:.3f} s: {event.message}", "event_time_s": float(event.time)}
+
+
+def figures_of(run: SimResult, figures: Callable[[SimResult], dict]) -> dict:
+    """``figures(run)`` for a completed run, else its :func:`event_figures` (the event policy)."""
+    return figures(run) if run.completed else event_figures(run)
+
+
+def failure(exc: Exception, limit: int = 300) -> str:
+    """The first line of an error's message, shortened to ``limit`` characters, for a table cell."""
+    return str(exc).splitlines()[0][:limit]
+
+
+# --- step figures -------------------------------------------------------------------------
+
+
+def step_figures(frame: pd.DataFrame, column: str, t_step: float, *, reference: float | None = None,
+                 recovery_band: float | None = None, settling_band: float | None = None, relative: bool = False,
+                 names: Mapping[str, str] | None = None) -> dict[str, float]:
+    """Dip, recovery and settling of ``column`` after a load step at ``t_step`` (:mod:`hybriddesign.sim.metrics`).
+
+    - dip: the largest drop below the last value before the step;
+    - recovery (if ``recovery_band``): time until the deviation from ``reference`` first
+      falls back within the band after its largest value;
+    - settling (if ``settling_band``): time after which the deviation stays within the band.
+
+    ``reference`` defaults to the last value before the step; the bands are absolute, or
+    fractions of the dip when ``relative``. ``names`` renames the figures (keys ``dip``,
+    ``recovery``, ``settling``; defaults :data:`STEP_NAMES`).
+    """
+    names = {**STEP_NAMES, **(names or {})}
+    if reference is None:
+        t = frame.index.to_numpy()
+        reference = float(frame[column].to_numpy()[t.searchsorted(t_step) - 1])
+    out = metrics.dip(frame, column, t_step, names["dip"])
+    scale = out[names["dip"]] if relative else 1.0
+    if recovery_band is not None:
+        out.update(metrics.recovery_time(frame, column, t_step, reference, recovery_band * scale, names["recovery"]))
+    if settling_band is not None:
+        out.update(metrics.settling_time(frame, column, t_step, reference, settling_band * scale, names["settling"]))
+    return out
+
+
+# --- sensitivity --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Assumed:
+    """A parameter the thesis does not give: ``role.field`` of the hardware, or a study option
+    (role ``"options"``, ``field`` the option's name ending in its unit), with its table label
+    and why it is assumed."""
+
+    role: str
+    field: str
+    label: str
+    why: str
+
+
+def scaled(hardware: Mapping, role: str, field: str, factor: float) -> dict:
+    """``hardware`` with one parameter (a number or a table of numbers) times ``factor``."""
+    value = getattr(hardware[role], field)
+    new = tuple(factor * x for x in value) if isinstance(value, tuple) else factor * value
+    return {**hardware, role: dataclasses.replace(hardware[role], **{field: new})}
+
+
+def _varied(hardware: Mapping, options: pydantic.BaseModel, p: Assumed, factor: float) -> tuple[dict, Any, Any, str]:
+    """Hardware and options with ``p`` times ``factor``, and the new value in edge units with its unit."""
+    if p.role == "options":
+        value = factor * getattr(options, p.field)
+        changed = type(options).model_validate({**options.model_dump(), p.field: value})
+        return dict(hardware), changed, value, p.field.rsplit("_", 1)[-1]
+    unit = {f.name: f for f in dataclasses.fields(hardware[p.role])}[p.field].metadata["unit"]
+    hw = scaled(hardware, p.role, p.field, factor)
+    return hw, options, from_si(getattr(hw[p.role], p.field), unit), unit
+
+
+def sensitivity(assumed: Sequence[Assumed], hardware: Mapping, options: pydantic.BaseModel,
+                figures: Callable[[Mapping, Any], dict], factors: Sequence[float]) -> pd.DataFrame:
+    """``figures(hardware, options)`` with each assumed parameter times each factor, one row each (module doc).
+
+    A run that ends in an event gives its event figures; one that fails gives ``error``.
+    """
+    rows = []
+    for p in assumed:
+        for factor in factors:
+            hw, opt, value, unit = _varied(hardware, options, p, factor)
+            row = {"parameter": p.label, "why": p.why, "factor": factor, "value": value, "unit": unit}
+            try:
+                row.update(figures(hw, opt))
+            except FAILURES as exc:
+                row["error"] = failure(exc, 200)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# --- fits ---------------------------------------------------------------------------------
+
+
+def fit(run: Callable[[float], tuple[dict, Any]], metric: str, target: float, what: str,
+        bracket: tuple[float, float] = (0.25, 16.0)) -> tuple[dict, Any]:
+    """The factor at which ``run(factor)[0][metric]`` (the figures) equals ``target``.
+
+    :func:`fit_factor` (Brent on the log factor, 0.1 %); ``run`` returns the figures and
+    the record of one run, ``what`` names the factor in messages. Returns
+    ``({"factor": f, **figures}, record)`` at the solution, or ``({"error": message}, None)``
+    when the target is outside what the bracket reaches or a run on the way gave no
+    ``metric`` (an event, by the event policy).
+    """
+    def figure(factor: float) -> float:
+        out = run(factor)[0]
+        if metric not in out:
+            raise ValueError(f"the run at {what} x {factor:.3g} gave no {metric}: {out.get('event', out.get('error'))}")
+        return out[metric]
+
+    try:
+        factor = fit_factor(figure, target, bracket, name=metric)
+    except FAILURES as exc:
+        return {"error": failure(exc)}, None
+    figures, record = run(factor)
+    return {"factor": factor, **figures}, record
+
+
+def fit_parameter(hardware: Mapping, role: str, field: str, figures: Callable[[Mapping], dict], metric: str,
+                  target: float, bracket: tuple[float, float] = (0.25, 16.0)) -> dict:
+    """:func:`fit` of the factor on one parameter ``role.field``; adds its ``value`` (SI) there."""
+    fitted, _ = fit(lambda f: (figures(scaled(hardware, role, field, f)), None), metric, target,
+                    f"{role}.{field}", bracket)
+    if "error" in fitted:
+        return fitted
+    return {"factor": fitted["factor"], "value": fitted["factor"] * getattr(hardware[role], field), **fitted}
+
+
+def fit_metrics(fitted: Mapping, name: str, keys: Sequence[str] | None = None, tag: str = "",
+                value: str = "value") -> dict:
+    """``fit_<name>`` (``fitted[value]``) and ``fit_<tag><key>`` for the figures there (all if
+    ``keys`` is None); nothing for a fit that did not solve."""
+    if "error" in fitted:
+        return {}
+    keys = [k for k in fitted if k not in ("factor", "value")] if keys is None else keys
+    return {f"fit_{name}": fitted[value], **{f"fit_{tag}{k}": fitted[k] for k in keys if k in fitted}}
