@@ -9,6 +9,7 @@ diode/limit, the battery-diode onset, power balance of the new bus-side topology
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from hybriddesign.control import loops
 from hybriddesign.models import battery as bat
 from hybriddesign.powertrain import rigs
 from hybriddesign.powertrain import topologies as T
+from hybriddesign.sim.simulate import Event
 from hybriddesign.studies import config
 from hybriddesign.studies.kinds import semi_active as sa
 from hybriddesign.studies.registry import RunContext
@@ -273,3 +275,41 @@ def test_load_sharing_design_uses_the_whole_branch_resistance():
     assert design.equivalent_time == pytest.approx(t_eu * t_sigma / ((t_eu + t_sigma) * 0.25), rel=1e-12)  # eq. 5.19
     assert design.gain == pytest.approx((t_eu + t_sigma) / (0.5 * design.equivalent_time) - 1, rel=1e-12)  # eq. 5.20
     assert isinstance(design, do.Design) and math.isfinite(design.integral_time)
+
+
+# -- event policy -------------------------------------------------------------------------
+
+
+def _stopping(monkeypatch, when):
+    """``sa.simulate`` whose runs for which ``when(profile)`` holds end in an event at 1 ms."""
+    real = sa.simulate
+
+    def simulate(plant, x0, controllers, profile, *args, **kwargs):
+        result = real(plant, x0, controllers, profile, *args, **kwargs)
+        if when(profile):
+            result.events.append(Event(1e-3, "non_finite", "inductor_current is NaN"))
+        return result
+
+    monkeypatch.setattr(sa, "simulate", simulate)
+
+
+def test_a_buck_run_that_ends_in_an_event_is_recorded_not_raised(monkeypatch):
+    """Event policy (studies.common): the figures give way to the event, the fit reports it."""
+    _stopping(monkeypatch, lambda profile: True)
+    study = config.load(STUDIES / "reproduce_buck_cascade.toml").study
+    study = dataclasses.replace(study, options=study.options.model_copy(update={"sensitivity_factors": []}))
+    result = sa.reproduce_buck_cascade(study, RunContext())
+    m = result.metrics
+    assert m["event"] == "non_finite at 0.001 s: inductor_current is NaN" and m["event_time_s"] == 1e-3
+    assert "voltage_dip_v" not in m and "voltage_dip_pct" not in m and "fit_lag_scale" not in m
+    assert "gave no voltage_dip_v" in result.tables["fit"].error[0]
+    assert result.notes[0].startswith("The run stopped")
+
+
+def test_a_load_sharing_step_that_ends_in_an_event_keeps_the_other_steps_figures(monkeypatch):
+    _stopping(monkeypatch, lambda profile: profile["load_current"](1.0) > 100.0)  # the large step only
+    study = config.load(STUDIES / "reproduce_load_sharing.toml").study
+    options = study.options.model_copy(update={"sensitivity_factors": [], "fit_to_thesis": False})
+    m = sa.reproduce_load_sharing(dataclasses.replace(study, options=options), RunContext()).metrics
+    assert m["large_event"].startswith("non_finite at 0.001 s") and "large_steady_state_error_v" not in m
+    assert "large_steady_state_error_pct" not in m and m["small_voltage_dip_v"] > 0
