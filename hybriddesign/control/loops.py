@@ -11,7 +11,7 @@
 - multirotor rate and attitude loops (sec. 5.5): :func:`rate_loop`, :func:`attitude_loop`.
 
 Processes are frozen dataclasses of SI quantities, checked on creation; designs are
-:class:`~.damping_optimum.Design`; controllers are discrete laws for the simulation.
+:class:`~.damping_optimum.Design`; controllers are traced laws (:class:`~.laws.TracedLaw`).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import numpy as np
 from numpy.polynomial import polynomial as P
 
 from hybriddesign.control import damping_optimum as do
+from hybriddesign.control.laws import TracedLaw
 from hybriddesign.control.lti import lag_polynomial
 from hybriddesign.control.pid import PIDGains, pid_law
 from hybriddesign.models import dcdc, ops
@@ -33,7 +34,6 @@ from hybriddesign.models.params import check_quantities, quantity
 from hybriddesign.powertrain import rigs
 from hybriddesign.powertrain.plant import SteadyState
 from hybriddesign.powertrain.topologies import Topology
-from hybriddesign.sim.controllers import Controller
 
 BUS_DESIGNS = ("numeric_pid", "thesis_pid", "pi_summed")
 
@@ -134,7 +134,7 @@ def bus_voltage_design(process: BusVoltageProcess, rule: str, ratio: float) -> d
 
 
 def bus_controller(gains: PIDGains, period: float, sensor_lag: float, reference: float,
-                   integral: float) -> Controller:
+                   integral: float) -> TracedLaw:
     """Throttle PID on the bus voltage seen through a first-order sensor lag.
 
     The sensor ``T_s dv_f/dt = v - v_f`` is discretised by backward Euler at the
@@ -152,7 +152,7 @@ def bus_controller(gains: PIDGains, period: float, sensor_lag: float, reference:
     def initial(signals):
         return np.array([signals[0], integral, 0.0, reference - signals[0]], dtype=float)
 
-    return Controller("bus_voltage_pid", period, ("bus_voltage",), ("throttle_cmd",), 4, update, initial)
+    return TracedLaw("bus_voltage_pid", period, ("bus_voltage",), ("throttle_cmd",), 4, update, initial)
 
 
 # --- buck converter cascade (sec. 5.4.1) -----------------------------------------------
@@ -212,7 +212,7 @@ def buck_cascade_design(converter: dcdc.ConverterParams, rig: rigs.BuckCascadeRi
 
 
 def buck_cascade_controller(converter: dcdc.ConverterParams, rig: rigs.BuckCascadeRig, design: do.CascadeDesign,
-                            v_ref: float, i_start: float) -> Controller:
+                            v_ref: float, i_start: float) -> TracedLaw:
     """Voltage PI -> current reference limited to ``[0, I_max]`` -> current PI -> duty in [0, 1].
 
     Both PIs with back-calculation anti-windup (:func:`pid_law`); integrators preloaded
@@ -234,7 +234,7 @@ def buck_cascade_controller(converter: dcdc.ConverterParams, rig: rigs.BuckCasca
         v, i = signals
         return [i_start, 0.0, v_ref - v, duty0, 0.0, i_start - i]
 
-    return Controller("buck_cascade", ts, ("output_voltage_measured", "inductor_current_measured"),
+    return TracedLaw("buck_cascade", ts, ("output_voltage_measured", "inductor_current_measured"),
                       ("duty", "current_reference"), 6, update, initial)
 
 
@@ -283,7 +283,7 @@ def load_sharing_design(converter: dcdc.ConverterParams, bus: BusParams, rig: ri
 
 
 def load_sharing_controller(design: do.Design, rig: rigs.LoadSharingRig, n: int, v_ref: float,
-                            start_reference: float) -> Controller:
+                            start_reference: float) -> TracedLaw:
     """The PI on the measured bus voltage writing one voltage reference to all ``n`` converters.
 
     Output limited to the rig's ``[reference_min, reference_max]``; the integrator
@@ -296,7 +296,7 @@ def load_sharing_controller(design: do.Design, rig: rigs.LoadSharingRig, n: int,
         u, nxt = pid_law(gains, ts, state, v_ref, signals[0])
         return [u] * n, list(nxt)
 
-    return Controller("load_sharing", ts, ("bus_voltage_measured",),
+    return TracedLaw("load_sharing", ts, ("bus_voltage_measured",),
                       tuple(f"converter_ref_{k}" for k in range(1, n + 1)), 3, update,
                       lambda signals: [start_reference, 0.0, v_ref - signals[0]])
 

@@ -23,7 +23,7 @@ from hybriddesign.models import battery as bat
 from hybriddesign.models import dcdc
 from hybriddesign.models.bus import BusParams
 from hybriddesign.models.params import Params, quantity
-from hybriddesign.powertrain.plant import Plant, assemble
+from hybriddesign.powertrain.plant import Exposed, Plant, assemble
 
 BUCK_STATES = ("inductor_current", "output_voltage", "duty_applied")
 
@@ -66,13 +66,16 @@ class LoadSharingRig(Params):
 def with_sensor_lags(plant: Plant, lags: Mapping[str, float]) -> Plant:
     """``plant`` with a first-order sensor on each named output: state and output ``<name>_measured``.
 
-    ``d y_m / dt = (y - y_m) / T`` for each ``{output: T}`` (T in s).
+    ``d y_m / dt = (y - y_m) / T`` for each ``{output: T}`` (T in s); the plant's exposed
+    parameters and scales are kept.
     """
     measured = [f"{name}_measured" for name in lags]
+    parameters = Exposed(plant.parameters, tuple(ca.SX.sym(n) for n in plant.parameters), tuple(plant.p0))
 
     def equations(x, u, d):
         args = [ca.vertcat(*[v[n] for n in names]) for v, names in
                 ((x, plant.states), (u, plant.inputs), (d, plant.disturbances))]
+        args.insert(2, parameters.vector)
         f, y = plant.rhs(*args), plant.output(*args)
         rates = {s: f[i] for i, s in enumerate(plant.states)}
         outputs = {s: y[i] for i, s in enumerate(plant.outputs)}
@@ -82,7 +85,7 @@ def with_sensor_lags(plant: Plant, lags: Mapping[str, float]) -> Plant:
         return rates, outputs
 
     return assemble(f"{plant.name}_sensed", [*plant.states, *measured], plant.inputs, plant.disturbances, equations,
-                    defaults=plant.defaults)
+                    defaults=plant.defaults, parameters=parameters, scales=plant.scales)
 
 
 def buck_rig_plant(converter: dcdc.ConverterParams, rig: BuckCascadeRig) -> Plant:
