@@ -3,9 +3,11 @@
 Polynomials in ``s`` are numpy arrays of coefficients in ASCENDING powers
 (``c[k]`` multiplies ``s**k``), the order the damping optimum is written in
 (thesis eq. 5.1-5.2) and the order of :mod:`numpy.polynomial.polynomial`.
-This is the one convention of the package: every transfer function ``(num, den)``
-(``models.engine`` and ``models.dcdc`` linearisations, the loop processes of
-:mod:`.loops`, the designs of :mod:`.damping_optimum`) is a pair of such arrays.
+This is the one order of the package: the transfer functions ``(num, den)`` of the
+``models.engine`` and ``models.dcdc`` linearisations, of the loop processes
+(:mod:`.loops`) and of the designs (:mod:`.damping_optimum`) are pairs of such arrays;
+``powertrain.linear.transfer_function`` gives ``numpy.polynomial.Polynomial`` objects
+in the same order (their ``coef``).
 They are converted to scipy's descending order only inside :func:`step_response`.
 :func:`step_metrics` is general: the closed-loop simulations use it too.
 """
