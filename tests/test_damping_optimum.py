@@ -278,8 +278,24 @@ def test_wrong_number_of_ratios():
 
 
 def test_process_parameters_are_validated():
-    with pytest.raises(ValueError, match="capacitance_f"):
+    """Plain dataclasses checked by ``check_quantities``: field, value and range named; lists become tuples."""
+    with pytest.raises(ValueError, match="BusVoltageProcess.capacitance_f"):
         loops.BusVoltageProcess(**{**BUS, "capacitance": -1.0}, lags=(0.01,))
+    with pytest.raises(ValueError, match="LoadSharingProcess.sensor_lag_s"):
+        loops.LoadSharingProcess(converter_lag=2e-3, diode_resistance=5e-3, capacitance=1.2e-3, converters=4,
+                                 sensor_lag=0.0)
+    assert loops.BusVoltageProcess(**BUS, lags=[0.01, 0.02]).lags == (0.01, 0.02)
+
+
+def test_bus_voltage_design_rules():
+    """The three rules of the bus loop; an unknown one is named with the choices."""
+    p = loops.BusVoltageProcess(**BUS, lags=(0.02, 0.006))
+    assert loops.bus_voltage_design(p, "thesis_pid", 0.5) == loops.bus_voltage_pid(p, (0.5,) * 3)
+    numeric = loops.bus_voltage_design(p, "numeric_pid", 0.5)
+    assert numeric.ratios[:3] == pytest.approx((0.5, 0.5, 0.5), rel=1e-8)
+    assert loops.bus_voltage_design(p, "pi_summed", 0.5).structure == "PI"
+    with pytest.raises(ValueError, match="'ziegler_nichols': expected one of numeric_pid, thesis_pid, pi_summed"):
+        loops.bus_voltage_design(p, "ziegler_nichols", 0.5)
 
 
 # --- study kind ------------------------------------------------------------------------
