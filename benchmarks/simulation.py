@@ -39,8 +39,7 @@ def bus_pid_gains(p, point, bus, period):
     :mod:`hybriddesign.control.loops`).
     """
     process = loops.bus_process({**p, "bus": bus}, point, lags=(period,))
-    design = loops.bus_voltage_design(process, "pi_summed", do.OPTIMAL)
-    return PIDGains.from_design(design, u_min=0.0, u_max=1.0)
+    return loops.bus_gains(loops.bus_voltage_design(process, "pi_summed", do.OPTIMAL), period)
 
 
 MISSION = {  # time_s, bus power_w: take-off, climb, cruise, hover with a payload drop, descent, landing

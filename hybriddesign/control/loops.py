@@ -2,8 +2,8 @@
 
 - DC-bus voltage through the engine throttle (sec. 5.3, fig. 5.4-5.6): the eq. 5.5
   process at a steady state of the passive plant (:func:`bus_process`), its design by
-  one of three rules (:func:`bus_voltage_design`) and the throttle PID behind a
-  voltage sensor lag (:func:`bus_controller`);
+  one of three rules (:func:`bus_voltage_design`), its gains (:func:`bus_gains`) and the
+  throttle PID behind a voltage sensor lag (:func:`bus_controller`);
 - buck converter voltage/current cascade (sec. 5.4.1, fig. 5.7-5.9):
   :func:`buck_cascade_pi`, on a rig :func:`buck_cascade_design`, :func:`buck_cascade_controller`;
 - centralised load sharing of parallel converters (sec. 5.4.2, eq. 5.17-5.21):
@@ -16,6 +16,7 @@ Processes are frozen dataclasses of SI quantities, checked on creation; designs 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -131,6 +132,13 @@ def bus_voltage_design(process: BusVoltageProcess, rule: str, ratio: float) -> d
         return do.design_numeric(num, den, "PID", (ratio,) * 3)
     kp, ti = do.pi_integrator_lag(process.torque_gain / k_pv, t_pv + sum(process.lags), (ratio,) * 2)
     return do.make_design("PI", kp, ti, 0.0, num, den, (ratio,) * 2)
+
+
+def bus_gains(design: do.Design, period: float, gain_scale: float = 1.0) -> PIDGains:
+    """Discrete gains of a bus-voltage design: throttle limited to [0, 1], the derivative
+    filtered at the sample time ``period``, ``K_R`` times ``gain_scale`` (sec. 6.2.2 ran below design)."""
+    gains = PIDGains.from_design(design, tf=period if design.derivative_time > 0 else 0.0, u_min=0.0, u_max=1.0)
+    return dataclasses.replace(gains, kp=gains.kp * gain_scale)
 
 
 def bus_controller(gains: PIDGains, period: float, sensor_lag: float, reference: float,

@@ -34,7 +34,6 @@ plant runs the MVEM (``engine_model = "mvem"``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Literal
 
@@ -110,8 +109,7 @@ def voltage_loop(hardware, opt: LoopOptions, reference: float, design_load: dict
     point = loops.held_point(topo, reference, design_load, opt.soc)
     process = loops.bus_process(hardware, point, (opt.period_s, opt.sensor_lag_s))
     design = loops.bus_voltage_design(process, opt.design, opt.ratios)
-    gains = PIDGains.from_design(design, tf=opt.period_s if design.derivative_time > 0 else 0.0, u_min=0.0, u_max=1.0)
-    return topo, point, process, design, dataclasses.replace(gains, kp=gains.kp * opt.gain_scale)
+    return topo, point, process, design, loops.bus_gains(design, opt.period_s, opt.gain_scale)
 
 
 def run_loop(hardware, opt: LoopOptions, topo, start: SteadyState, gains: PIDGains, reference: float,
