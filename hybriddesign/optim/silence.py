@@ -26,7 +26,7 @@ def silenced() -> Iterator[None]:
     sys.stderr.flush()
     saved = [os.dup(1), os.dup(2)]
     try:
-        with open(os.devnull, "w") as null:
+        with open(os.devnull, "w") as null, contextlib.redirect_stdout(null), contextlib.redirect_stderr(null):
             os.dup2(null.fileno(), 1)
             os.dup2(null.fileno(), 2)
             try:
