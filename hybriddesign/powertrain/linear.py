@@ -77,10 +77,11 @@ def discretise(lin: Linearisation, dt: float) -> Linearisation:
                          lin.point, lin.p, float(dt))
 
 
-def transfer_function(lin: Linearisation, plant: Plant, source: str, output: str) -> tuple[Polynomial, Polynomial]:
+def transfer_function(lin: Linearisation, plant: Plant, source: str, output: str) -> tuple[np.ndarray, np.ndarray]:
     """``Y(s) / U(s)`` from one input or disturbance to one output of a continuous linearisation.
 
-    Numerator and denominator as ascending-order polynomials in ``s``: the denominator
+    Numerator and denominator as ascending coefficient arrays in ``s`` (the ``control.lti``
+    convention): the denominator
     ``det(sI - A)`` from the eigenvalues of ``A``, the numerator
     ``C adj(sI - A) b + D det(sI - A)`` interpolated at ``n + 1`` points on a circle
     enclosing the eigenvalues (exact up to round-off for the small systems of loop design).
@@ -101,4 +102,4 @@ def transfer_function(lin: Linearisation, plant: Plant, source: str, output: str
     gain = np.array([(lin.C[[k], :] @ np.linalg.solve(si * np.eye(n) - lin.A, b)).item() for si in s])
     values = (gain + feedthrough[k]) * den(s)
     num = np.linalg.solve(np.vander(s, n + 1, increasing=True), values)
-    return Polynomial(num.real), Polynomial(den.coef.real)
+    return num.real, den.coef.real
