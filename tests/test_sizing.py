@@ -17,7 +17,6 @@ from hybriddesign.models.propulsor import air_density, momentum_hover_power
 from hybriddesign.sizing import optimise
 from hybriddesign.sizing.evaluate import (
     SizingOptions, blocks, candidate_figures, constraint_names, design, evaluate, evaluate_block, prepared_fields,
-    slack_margins,
 )
 from hybriddesign.sizing.optimise import (
     MixedIntegerResult, coarse_screen, exhaustive_search, mixed_integer_search, pareto_front, pareto_mask,
@@ -288,11 +287,11 @@ def test_same_physics_on_casadi_symbols():
     v = single()
     sym = ca.SX.sym("fuel")
     figures, slacks = candidate_figures({**v, "fuel": sym}, OPTIONS)
-    f = ca.Function("f", [sym], [figures["endurance"], ca.vertcat(*slack_margins(slacks))])
+    f = ca.Function("f", [sym], [figures["endurance"], ca.vertcat(*slacks.values())])
     num_fig, num_slack = candidate_figures(v, OPTIONS)
     e, s = f(1.5)
     assert float(e) == pytest.approx(num_fig["endurance"], rel=1e-12)
-    assert np.allclose(np.asarray(s).ravel(), slack_margins(num_slack), rtol=1e-12)
+    assert np.allclose(np.asarray(s).ravel(), list(num_slack.values()), rtol=1e-12)
 
 
 def priced_space(**prices):

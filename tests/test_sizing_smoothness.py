@@ -9,7 +9,7 @@ import pytest
 from hybriddesign.models import vehicle
 from hybriddesign.models.ops import count_nonsmooth
 from hybriddesign.sizing import optimise
-from hybriddesign.sizing.evaluate import candidate_figures, slack_margins, slack_value
+from hybriddesign.sizing.evaluate import candidate_figures
 from hybriddesign.sizing.space import SizingSpace
 from tests.test_sizing import OPTIONS, TABLES, single
 
@@ -20,24 +20,25 @@ def nlp_counts(options):
     space = SizingSpace.from_tables(TABLES, rotor_counts=(4, 6), battery_series=(1, 2), fuel_masses=(0.5, 3.0),
                                     payloads=(1.0,))
     pb = optimise._formulate(space, options, "endurance", None)
-    return count_nonsmooth(ca.Function("nlp", [pb.x], [ca.vertcat(pb.objective, *pb.margins)]))
+    return count_nonsmooth(ca.Function("nlp", [pb.x], [ca.vertcat(pb.objective, *pb.slacks.values())]))
 
 
 def test_sizing_nlp_graph_has_no_hard_switch():
     """Only the fmax and fabs of ops.softplus' overflow-safe form remain (a smooth function):
-    one softplus per rounded corner, the curve knot of hover and peak power and the four
-    segment clamps of the closed-form endurance; with an idle flow the endurance is a
-    16-node quadrature of the hover power instead (16 + 2 knots)."""
-    assert nlp_counts(OPTIONS) == {"OP_FMAX": 6, "OP_FABS": 6}
-    assert nlp_counts(dataclasses.replace(OPTIONS, idle_fuel_flow=5e-5)) == {"OP_FMAX": 18, "OP_FABS": 18}
+    one softplus per rounded corner, the curve knot of hover and peak power, the four
+    segment clamps of the closed-form endurance and the four smooth minima of margins
+    (generator thermal, engine power, battery current over three generator limits); with
+    an idle flow the endurance is a 16-node quadrature of the hover power instead."""
+    assert nlp_counts(OPTIONS) == {"OP_FMAX": 10, "OP_FABS": 10}
+    assert nlp_counts(dataclasses.replace(OPTIONS, idle_fuel_flow=5e-5)) == {"OP_FMAX": 22, "OP_FABS": 22}
 
 
 def test_exact_figures_keep_their_switches():
     """The counter sees hard switches: the exact figures (the exhaustive search's) have them."""
     fuel = ca.SX.sym("fuel")
     figures, slacks = candidate_figures({**single(), "fuel": fuel}, OPTIONS)
-    counts = count_nonsmooth(ca.Function("exact", [fuel], [ca.vertcat(figures["endurance"], *slack_margins(slacks))]))
-    assert counts["OP_IF_ELSE_ZERO"] == 4 and counts["OP_FMIN"] == 2 and counts["OP_FMAX"] == 2
+    counts = count_nonsmooth(ca.Function("exact", [fuel], [ca.vertcat(figures["endurance"], *slacks.values())]))
+    assert counts["OP_IF_ELSE_ZERO"] == 4 and counts["OP_FMIN"] == 6 and counts["OP_FMAX"] == 2
 
 
 def test_rounded_curve_is_close_and_its_slope_continuous():
@@ -65,10 +66,12 @@ def test_rounded_endurance_split_is_close(take_off):
     assert smooth == pytest.approx(exact, rel=2e-4)
 
 
-def test_max_and_min_in_constraints_are_split_exactly():
-    """generator_thermal sustains max(climb, cruise); its slack is the min of the two margins."""
-    figures, slacks = candidate_figures(single(), OPTIONS)
-    capacity = 60.0 * figures["bus_voltage"]
-    sustained = max(figures["climb_power"], figures["cruise_power"])
-    assert isinstance(slacks["generator_thermal"], tuple)
-    assert slack_value(slacks["generator_thermal"]) == capacity / sustained - 1.0
+def test_least_margin_is_exact_and_its_rounding_conservative():
+    """generator_thermal sustains max(climb, cruise): exactly the least of the two margins,
+    and in the NLP a smooth minimum below it (stricter) by at most log(2) x corner."""
+    exact, slacks = candidate_figures(single(), OPTIONS)
+    capacity = 60.0 * exact["bus_voltage"]
+    assert slacks["generator_thermal"] == capacity / max(exact["climb_power"], exact["cruise_power"]) - 1.0
+    _, smooth = candidate_figures(single(), OPTIONS, corner=0.01)
+    for name in ("generator_thermal", "engine_power", "battery_current"):
+        assert slacks[name] - 2 * np.log(2) * 0.01 <= smooth[name] <= slacks[name] + 1e-12

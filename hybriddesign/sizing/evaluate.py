@@ -208,10 +208,10 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions,
         symbols): the fields of :data:`PART_COLUMNS` (SI) plus ``rotors``, ``series``,
         ``parallel``, ``fuel`` (kg) and ``payload`` (kg).
     o : requirements and modelling choices.
-    corner : None for the exact figures; a relative width rounds the two corners of
-        the physics (the power curve's knot, :func:`vehicle.curve_power`, and the
-        endurance's segment split, :func:`vehicle.hover_endurance`) so that every
-        figure is smooth (the mixed-integer formulation).
+    corner : None for the exact figures; a relative width rounds the corners of the
+        physics (the power curve's knot, :func:`vehicle.curve_power`, the endurance's
+        segment split, :func:`vehicle.hover_endurance`, and the least of several
+        margins) so that every figure and slack is smooth (the mixed-integer formulation).
 
     Returns
     -------
@@ -227,9 +227,9 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions,
         generator_speed rad/s (the speed at which generator + rectifier hold the bus
         at ``held_cell_voltage`` per cell while delivering the hover power; matched to
         the engine's best-efficiency speed times the gear ratio).
-    slacks : constraint name -> relative margin, feasible where >= 0; a tuple of
-        margins where the constraint holds a max or min (``max(climb, cruise)``): the
-        slack is their minimum (:func:`slack_value`), and each is a smooth constraint.
+    slacks : constraint name -> relative margin, feasible where >= 0. A constraint on a
+        max or min (``max(climb, cruise)``) is the least of several margins, a smooth
+        minimum with ``corner`` (a softplus of that width in the margins).
     """
     rho = air_density(o.altitude)
     curve = (tuple(v[f"thrust_{p}"] for p in (50, 75, 100)), tuple(v[f"power_{p}"] for p in (50, 75, 100)))
@@ -237,6 +237,7 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions,
     n = v["rotors"]
     bus = v["series"] * v["cells"] * o.cell_voltage
     capacity = v["parallel"] * v["capacity"]
+    least = ops.hard_min if corner is None else functools.partial(ops.smooth_min, sharpness=1.0 / corner)
     masses = part_masses(v, o)
     m_to, _ = vehicle.mass_closure(masses, o.frame_base_mass, o.frame_fraction)
     source_mass = sum(masses[k] for k in POWER_SOURCE)
@@ -280,9 +281,9 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions,
         "esc_current": v["esc_current"] * bus * n / peak - 1.0,
         "generator_speed_low": gear / (o.gear_ratio_min * (1.0 - o.speed_tolerance)) - 1.0,
         "generator_speed_high": 1.0 - gear / (o.gear_ratio_max * (1.0 + o.speed_tolerance)),
-        "generator_thermal": (thermal / climb - 1.0, thermal / cruise - 1.0),  # sustains max(climb, cruise)
-        "engine_power": (engine / climb - 1.0, engine / cruise - 1.0),
-        "battery_current": tuple((battery_power + g) / peak - 1.0 for g in generator),  # with min(generator limits)
+        "generator_thermal": least(thermal / climb - 1.0, thermal / cruise - 1.0),  # sustains max(climb, cruise)
+        "engine_power": least(engine / climb - 1.0, engine / cruise - 1.0),
+        "battery_current": functools.reduce(least, [(battery_power + g) / peak - 1.0 for g in generator]),
         "landing_reserve": energy / (hover * o.landing_time) - 1.0 if o.landing_time > 0 else 0.0 * hover + 1.0,
         "landing_current": battery_power / hover - 1.0,
     }
@@ -296,16 +297,6 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions,
         "battery_energy": energy, "cost": cost, "priced_parts": priced, "generator_speed": generator_speed,
     }
     return figures, slacks
-
-
-def slack_value(slack: Any) -> Any:
-    """The slack of a constraint of :func:`candidate_figures`: the minimum of a tuple of margins."""
-    return functools.reduce(ops.hard_min, slack) if isinstance(slack, tuple) else slack
-
-
-def slack_margins(slacks: Mapping[str, Any]) -> list[Any]:
-    """Every margin of :func:`candidate_figures`' slacks, tuples unpacked: the constraints of an NLP."""
-    return [m for s in slacks.values() for m in (s if isinstance(s, tuple) else (s,))]
 
 
 @dataclass(frozen=True)
@@ -361,7 +352,7 @@ def evaluate_block(block: Block, options: SizingOptions,
         flat = {k: np.broadcast_to(np.asarray(x, dtype=float), _shape(block)).reshape(-1) for k, x in keep.items()}
         matrix = np.empty((len(slacks), block.size))
         for i, s in enumerate(slacks.values()):
-            matrix[i] = np.broadcast_to(slack_value(s), _shape(block)).reshape(-1)
+            matrix[i] = np.broadcast_to(s, _shape(block)).reshape(-1)
     return flat, matrix
 
 
@@ -428,6 +419,6 @@ def design(space: SizingSpace, options: SizingOptions, index: int) -> Design:
 __all__ = [
     "design",
     "SizingOptions", "Block", "prepared_fields",
-    "constraint_names", "part_masses", "POWER_SOURCE", "candidate_figures", "slack_value", "slack_margins",
+    "constraint_names", "part_masses", "POWER_SOURCE", "candidate_figures",
     "blocks", "evaluate_block", "failure", "evaluate",
 ]

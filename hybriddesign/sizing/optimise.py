@@ -32,7 +32,6 @@ from hybriddesign.optim.silence import silenced
 from hybriddesign.sizing.design import Design
 from hybriddesign.sizing.evaluate import (
     Block, SizingOptions, blocks, candidate_figures, constraint_names, design, evaluate_block, failure, prepared_fields,
-    slack_margins,
 )
 from hybriddesign.sizing.space import COUNT_AXES, PART_AXES, Axis, SizingSpace
 
@@ -165,7 +164,7 @@ class _Problem:
     picks: dict = dataclasses.field(default_factory=dict)  # axis name -> its variable(s)
     choices: list = dataclasses.field(default_factory=list)  # one-hot sums (== 1)
     groups: list = dataclasses.field(default_factory=list)  # variable indices of each one-hot vector (SOS1)
-    margins: list = dataclasses.field(default_factory=list)  # smooth constraint expressions (>= margin)
+    slacks: dict = dataclasses.field(default_factory=dict)  # constraint name -> expression (>= margin)
     objective: Any = None
 
     def add(self, name: str, n: int, lower: float, upper: float, start: Sequence[float], discrete: bool) -> ca.SX:
@@ -196,8 +195,8 @@ def _start_value(axis, start: Design | None) -> Any:
 def _formulate(space: SizingSpace, options: SizingOptions, objective: str, start: Design | None) -> _Problem:
     """One-hot binaries for rows and rotor counts, integers for pack counts, continuous fuel.
 
-    The physics is :func:`candidate_figures` with its corners rounded (``_CORNER``) and
-    each max or min inside a constraint split into several constraints, so the NLP is smooth.
+    The physics is :func:`candidate_figures` with its corners rounded (``_CORNER``), so
+    the NLP is smooth.
     """
     pb = _Problem()
     v: dict[str, Any] = {}
@@ -224,8 +223,7 @@ def _formulate(space: SizingSpace, options: SizingOptions, objective: str, start
             continue
         x0 = [hi if first is None else min(max(first, lo), hi)]
         v[field] = pb.add(axis.name, 1, lo, hi, x0, axis.name in COUNT_AXES)
-    figures, slacks = candidate_figures(v, options, corner=_CORNER)
-    pb.margins = slack_margins(slacks)
+    figures, pb.slacks = candidate_figures(v, options, corner=_CORNER)
     pb.objective = {"payload": v["payload"], "fuel_mass": v["fuel"]}.get(objective, figures.get(objective))
     return pb
 
@@ -270,9 +268,9 @@ def mixed_integer_search(
     pb = _formulate(space, options, objective, start)
     x, x0 = pb.x, pb.start
     scale = abs(float(ca.substitute(ca.SX(pb.objective), x, ca.DM(x0)))) or 1.0
-    g = ca.vertcat(*pb.choices, *pb.margins)
-    lbg = [1.0] * len(pb.choices) + [_MARGIN] * len(pb.margins)
-    ubg = [1.0] * len(pb.choices) + [ca.inf] * len(pb.margins)
+    g = ca.vertcat(*pb.choices, *pb.slacks.values())
+    lbg = [1.0] * len(pb.choices) + [_MARGIN] * len(pb.slacks)
+    ubg = [1.0] * len(pb.choices) + [ca.inf] * len(pb.slacks)
     nlp = {"x": x, "f": -sense * pb.objective / scale, "g": g}
     opts = {"discrete": pb.discrete, "sos1_groups": pb.groups, "print_time": False, "bonmin.print_level": 0,
             "bonmin.sb": "yes", "bonmin.num_resolve_at_root": 10, "bonmin.num_resolve_at_node": 3}
