@@ -37,7 +37,6 @@ solver status (from :func:`hybriddesign.powertrain.plant.steady_state`).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -45,40 +44,22 @@ import casadi as ca
 import numpy as np
 
 from hybriddesign.models import battery as bat
-from hybriddesign.models import bus as dcbus
-from hybriddesign.models import dcdc, engine, ops, rectifier
+from hybriddesign.models import engine
 from hybriddesign.models.battery import BatteryParams
 from hybriddesign.models.bus import BusParams
 from hybriddesign.models.dcdc import ConverterParams
 from hybriddesign.models.engine import EngineParams
 from hybriddesign.models.generator import MachineParams
 from hybriddesign.models.rectifier import RectifierParams
-from hybriddesign.powertrain import linear
+from hybriddesign.powertrain import branches, linear
+from hybriddesign.powertrain.branches import RPM  # noqa: F401 (rad/s to rpm, used by callers)
 from hybriddesign.powertrain import plant as plant_mod
 from hybriddesign.powertrain.linear import Linearisation
 from hybriddesign.powertrain.plant import Plant, SteadyState
 
-RPM = 30.0 / math.pi
 LOAD = ("load_current", "load_conductance", "load_power")
 SOURCES = ("engine_shaft", "battery_chemical", "input_source")
 INFO = ("fuel_power",)
-
-# engine model -> (state names, rhs, developed shaft torque, actual throttle)
-ENGINE_MODELS: dict[str, tuple[tuple[str, ...], Callable, Callable, Callable]] = {
-    "single_map": (
-        ("speed", "throttle_actual", "torque_lag"),
-        engine.single_map_rhs,
-        lambda p, x: x[2],
-        lambda x: x[1],
-    ),
-    "mvem": (
-        ("speed", "manifold_pressure", "throttle_actual"),
-        engine.mvem_rhs,
-        lambda p, x: engine.mvem_torque(p, x[1], x[0]),
-        lambda x: x[2],
-    ),
-}
-
 
 @dataclass(frozen=True)
 class Topology:
@@ -149,98 +130,6 @@ def _require(topology: str, name: str, value: Any, cls: type) -> None:
         )
 
 
-# --- component branches (symbolic pieces shared by the topologies) -----------------
-
-
-def _load(d: Mapping[str, Any], v_bus: Any) -> Any:
-    """Load current ``I + G v + P / v`` drawn from the bus, A."""
-    return d["load_current"] + d["load_conductance"] * v_bus + d["load_power"] / v_bus
-
-
-def _capacitor(capacitance: float, v: Any, currents_in: Sequence[Any], current_out: Any) -> tuple[Any, Any]:
-    """Capacitor voltage rate (sec. 3.10) and its stored power ``C v dv/dt``, W."""
-    dv = (sum(currents_in) - current_out) / capacitance
-    return dv, capacitance * v * dv
-
-
-def _battery(p: BatteryParams, soc: Any, v1: Any, v_bus: Any, diode: BusParams | None) -> tuple[Any, dict, dict]:
-    """Thevenin battery (eq. 3.87-3.90) on a node at ``v_bus``, optionally behind a diode.
-
-    Current ``i = (E - v1 - v_bus) / R_s`` directly on the node (``R_s = R_ekv - R_1``),
-    or ``bus.diode_current`` through the blocking diode (sec. 5.1). Returns the current,
-    the state rates and the flows: chemical ``E i``, resistive ``R_s i^2 + v1^2 / R_1``,
-    polarisation ``C_1 v1 dv1/dt`` and (with a diode) the diode's dissipation, the
-    current times the voltage across it, which is ``V_f i + r_d i^2`` up to the
-    smoothing of ``bus.diode_current``.
-    """
-    r1, c1 = bat.polarisation(p)
-    emf = bat.ocv(p, soc)
-    r_series = bat.resistance(p, soc) - r1
-    if diode is None:
-        current = (emf - v1 - v_bus) / r_series
-    else:
-        current = dcbus.diode_current(diode, emf - v1, v_bus, r_series)
-    rates = bat.thevenin_rhs(p, soc, v1, current)
-    flows = {
-        "battery_chemical": emf * current,
-        "battery_resistive": r_series * current * current + v1 * v1 / r1,
-        "battery_polarisation": c1 * v1 * rates[1],
-    }
-    if diode is not None:
-        flows["battery_diode"] = current * (emf - v1 - r_series * current - v_bus)
-    return current, {"soc": rates[0], "v1": rates[1]}, flows
-
-
-def _generator(gen: MachineParams, rect: RectifierParams, speed: Any, current: Any, v_node: Any,
-               blocking_resistance: float, blocking_width: float) -> tuple[Any, Any, dict]:
-    """Generator and diode bridge as a DC source with a current state (eq. 3.52, 3.130-3.131).
-
-    ``L di/dt = E_dc(w) - R_dc(w) i - v_node - v_block(i)`` with the DC equivalent of
-    :func:`rectifier.generator_rectifier_dc`. The bridge blocks reverse current: the
-    diodes add ``v_block = R_off min(i, 0)``, its corner rounded over ``blocking_width`` (A)
-    by :func:`ops.rounded_negative_part`, so a blocked bridge leaks ``(v - E) / R_off``.
-    It is exactly zero for ``i >= 0``: a bridge at the edge of conduction has
-    ``E_dc = v``, and a conducting one sees no blocking drop. Returns ``di/dt``, the
-    torque on the shaft and the flows.
-    """
-    src = rectifier.generator_rectifier_dc(gen, rect, speed, current)
-    v_block = blocking_resistance * ops.rounded_negative_part(current, blocking_width)
-    di = (src["voltage"] - v_node - v_block) / gen.inductance
-    losses = src["losses"]
-    flows = {
-        "generator_copper": losses["copper"],
-        "generator_iron": losses["iron"],
-        "generator_mechanical": losses["mechanical"],
-        "generator_inductor": gen.inductance * current * di,
-        "rectifier_conduction": losses["rectifier"],
-        "rectifier_blocking": current * v_block,
-    }
-    return di, src["shaft_torque"], flows
-
-
-def _engine(p: EngineParams, model: str, x: Mapping[str, Any], throttle_cmd: Any, load_torque: Any,
-            coupled_inertia: float) -> tuple[dict, dict, dict]:
-    """Engine states' rates, flows (shaft, kinetic, fuel power) and outputs."""
-    names, rhs, shaft_torque, throttle_of = ENGINE_MODELS[model]
-    xe = ca.vertcat(*[x[n] for n in names])
-    rates = rhs(p, xe, throttle_cmd, load_torque, coupled_inertia)
-    speed, throttle = x["speed"], throttle_of(xe)
-    fuel = engine.fuel_mass_flow(p, throttle, speed)
-    flows = {
-        "engine_shaft": shaft_torque(p, xe) * speed,
-        "shaft_kinetic": (p.inertia + coupled_inertia) * speed * rates[0],
-        "fuel_power": fuel * p.fuel_heating_value,
-    }
-    outputs = {"speed_rpm": speed * RPM, "throttle": throttle, "fuel_mass_flow": fuel}
-    return {n: rates[i] for i, n in enumerate(names)}, flows, outputs
-
-
-def _engine_model(engine_model: str) -> tuple[str, ...]:
-    if engine_model not in ENGINE_MODELS:
-        raise ValueError(f"engine_model = {engine_model!r}: expected one of {', '.join(ENGINE_MODELS)}")
-    return ENGINE_MODELS[engine_model][0]
-
-
 # --- building a Topology -----------------------------------------------------------
 
 
@@ -304,9 +193,9 @@ def battery_only(battery: BatteryParams, bus: BusParams, parameters: Sequence[st
 
     def equations(x, u, d):
         v = x["v_bus"]
-        i_b, rates, flows = _battery(c["battery"], x["soc"], x["v1"], v, None)
-        i_load = _load(d, v)
-        rates["v_bus"], flows["bus_capacitor"] = _capacitor(c["bus"].total_capacitance, v, [i_b], i_load)
+        i_b, rates, flows = branches.battery_branch(c["battery"], x["soc"], x["v1"], v, None)
+        i_load = branches.load(d, v)
+        rates["v_bus"], flows["bus_capacitor"] = branches.capacitor(c["bus"].total_capacitance, v, [i_b], i_load)
         flows["load"] = v * i_load
         outputs = {"bus_voltage": v, "battery_current": i_b, "soc": x["soc"], "load_current": i_load}
         return rates, outputs, flows
@@ -314,21 +203,6 @@ def battery_only(battery: BatteryParams, bus: BusParams, parameters: Sequence[st
     states = ["soc", "v1", "v_bus"]
     guess = {"soc": 0.5, "v1": 0.0, "v_bus": float(bat.ocv(battery, 0.5))}
     return _build("battery_only", states, [], equations, guess, _scales(states, [], bus.nominal_voltage), exposed)
-
-
-def _engine_generator(c: Mapping[str, Any], engine_model: str, x: Mapping[str, Any], throttle_cmd: Any,
-                      v_node: Any, blocking: tuple[float, float]) -> tuple[dict, dict, dict]:
-    """The engine-generator-bridge branch feeding a node at ``v_node``: rates, flows and outputs.
-
-    The generator rotor inertia adds to the engine's; its torque loads the shaft.
-    """
-    gen = c["generator"]
-    di, torque, flows = _generator(gen, c["rectifier"], x["speed"], x["generator_current"], v_node, *blocking)
-    rates, eflows, outputs = _engine(c["engine"], engine_model, x, throttle_cmd, torque, gen.inertia)
-    rates["generator_current"] = di
-    flows.update(eflows)
-    outputs["generator_current"] = x["generator_current"]
-    return rates, flows, outputs
 
 
 def passive(
@@ -347,7 +221,7 @@ def passive(
     States: the engine's (``speed, throttle_actual, torque_lag`` for the single map,
     eq. 3.37-3.39; ``speed, manifold_pressure, throttle_actual`` for
     ``engine_model="mvem"``, eq. 3.36), ``generator_current`` (DC-equivalent, see
-    :func:`_generator`), ``v_bus``, ``soc``, ``v1``. Input ``throttle_cmd``;
+    :func:`branches.generator_branch`), ``v_bus``, ``soc``, ``v1``. Input ``throttle_cmd``;
     disturbances the load. Outputs ``bus_voltage, speed_rpm, generator_current,
     battery_current, soc, fuel_mass_flow, throttle, load_current``.
 
@@ -359,15 +233,15 @@ def passive(
         "engine": (engine, EngineParams), "generator": (generator, MachineParams),
         "rectifier": (rectifier, RectifierParams), "battery": (battery, BatteryParams), "bus": (bus, BusParams)},
         parameters)
-    engine_states = _engine_model(engine_model)
+    engine_states = branches.engine_states(engine_model)
 
     def equations(x, u, d):
         v = x["v_bus"]
-        rates, flows, outputs = _engine_generator(c, engine_model, x, u["throttle_cmd"], v,
+        rates, flows, outputs = branches.engine_generator(c, engine_model, x, u["throttle_cmd"], v,
                                                   (blocking_resistance, blocking_width))
-        i_b, brates, bflows = _battery(c["battery"], x["soc"], x["v1"], v, c["bus"])
-        i_load = _load(d, v)
-        dv, stored = _capacitor(c["bus"].total_capacitance, v, [x["generator_current"], i_b], i_load)
+        i_b, brates, bflows = branches.battery_branch(c["battery"], x["soc"], x["v1"], v, c["bus"])
+        i_load = branches.load(d, v)
+        dv, stored = branches.capacitor(c["bus"].total_capacitance, v, [x["generator_current"], i_b], i_load)
         rates.update(brates, v_bus=dv)
         flows.update(bflows, bus_capacitor=stored, load=v * i_load)
         outputs.update(bus_voltage=v, battery_current=i_b, soc=x["soc"], load_current=i_load)
@@ -414,24 +288,24 @@ def semi_active(
         "battery": (battery, BatteryParams), "bus_in": (bus_in, BusParams), "bus_dc": (bus_dc, BusParams)},
         parameters)
     _check_count("semi_active", n_converters)
-    engine_states = _engine_model(engine_model)
+    engine_states = branches.engine_states(engine_model)
 
     def equations(x, u, d):
         v_in = x["v_in"]
-        rates, flows, outputs = _engine_generator(c, engine_model, x, u["throttle_cmd"], v_in,
+        rates, flows, outputs = branches.engine_generator(c, engine_model, x, u["throttle_cmd"], v_in,
                                                   (blocking_resistance, blocking_width))
-        drates, dflows, doutputs, i_in = _dc_side(c["converter"], c["battery"], c["bus_dc"], n_converters,
+        drates, dflows, doutputs, i_in = branches.dc_side(c["converter"], c["battery"], c["bus_dc"], n_converters,
                                                   x, u, d, v_in)
-        dv_in, stored_in = _capacitor(c["bus_in"].total_capacitance, v_in, [x["generator_current"]], i_in)
+        dv_in, stored_in = branches.capacitor(c["bus_in"].total_capacitance, v_in, [x["generator_current"]], i_in)
         rates.update(drates, v_in=dv_in)
         flows.update(input_capacitor=stored_in, **dflows)
         outputs.update(doutputs, input_voltage=v_in)
         return rates, outputs, flows
 
-    states = [*engine_states, "generator_current", "v_in", *_dc_side_states(n_converters)]
+    states = [*engine_states, "generator_current", "v_in", *branches.dc_side_states(n_converters)]
     inputs = ["throttle_cmd", *[f"converter_ref_{k}" for k in range(1, n_converters + 1)]]
     guess = {**_engine_guess(engine, engine_model), "generator_current": 5.0, "v_in": bus_in.nominal_voltage,
-             **_dc_side_guess(bus_dc, n_converters)}
+             **branches.dc_side_guess(bus_dc, n_converters)}
     scales = _scales(states, inputs, bus_dc.nominal_voltage, **_engine_scales(engine))
     return _build(f"semi_active_{n_converters}_{engine_model}", states, inputs, equations, guess, scales, exposed)
 
@@ -462,57 +336,15 @@ def semi_active_bus(
         raise ValueError(f"semi_active_bus: input_voltage = {input_voltage!r} V: expected > 0")
 
     def equations(x, u, d):
-        rates, flows, outputs, i_in = _dc_side(c["converter"], c["battery"], c["bus_dc"], n_converters, x, u, d,
+        rates, flows, outputs, i_in = branches.dc_side(c["converter"], c["battery"], c["bus_dc"], n_converters, x, u, d,
                                                input_voltage)
         flows["input_source"] = input_voltage * i_in
         return rates, outputs, flows
 
-    states = _dc_side_states(n_converters)
+    states = branches.dc_side_states(n_converters)
     inputs = [f"converter_ref_{k}" for k in range(1, n_converters + 1)]
-    return _build(f"semi_active_bus_{n_converters}", states, inputs, equations, _dc_side_guess(bus_dc, n_converters),
+    return _build(f"semi_active_bus_{n_converters}", states, inputs, equations, branches.dc_side_guess(bus_dc, n_converters),
                   _scales(states, inputs, bus_dc.nominal_voltage), exposed)
-
-
-def _dc_side(conv: ConverterParams, battery: BatteryParams, bus_dc: BusParams, n_converters: int,
-             x: Mapping[str, Any], u: Mapping[str, Any], d: Mapping[str, Any],
-             v_in: Any) -> tuple[dict, dict, dict, Any]:
-    """Converters behind their diodes, battery behind its diode and the DC-bus capacitor (fig. 5.2).
-
-    Returns the rates, flows and outputs of these states and the converters' total
-    input current drawn at ``v_in``, A.
-    """
-    v_dc = x["v_dc"]
-    rates, outputs = {}, {}
-    currents, inputs_, conv_loss, diode_loss = [], [], 0.0, 0.0
-    for k in range(1, n_converters + 1):
-        v_k = x[f"v_converter_{k}"]
-        rates[f"v_converter_{k}"] = dcdc.closed_loop_rhs(conv, v_k, u[f"converter_ref_{k}"])
-        i_k = dcdc.limited_current(conv, dcbus.diode_current(bus_dc, v_k, v_dc, conv.output_resistance))
-        v_term = v_dc + bus_dc.diode_forward_voltage + bus_dc.diode_resistance * i_k
-        i_in = dcdc.input_current(conv, v_in, v_term, i_k)
-        currents.append(i_k)
-        inputs_.append(i_in)
-        conv_loss += v_in * i_in - v_term * i_k
-        diode_loss += dcbus.diode_loss(bus_dc, i_k)
-        outputs[f"converter_current_{k}"] = i_k
-    i_b, brates, bflows = _battery(battery, x["soc"], x["v1"], v_dc, bus_dc)
-    i_load = _load(d, v_dc)
-    dv_dc, stored_dc = _capacitor(bus_dc.total_capacitance, v_dc, [*currents, i_b], i_load)
-    rates.update(brates, v_dc=dv_dc)
-    flows = dict(converter_loss=conv_loss, converter_diode=diode_loss, **bflows, bus_capacitor=stored_dc,
-                 load=v_dc * i_load)
-    outputs.update(bus_voltage=v_dc, converter_input_current=sum(inputs_), battery_current=i_b, soc=x["soc"],
-                   load_current=i_load)
-    return rates, flows, outputs, sum(inputs_)
-
-
-def _dc_side_states(n_converters: int) -> list[str]:
-    return [*[f"v_converter_{k}" for k in range(1, n_converters + 1)], "v_dc", "soc", "v1"]
-
-
-def _dc_side_guess(bus_dc: BusParams, n_converters: int) -> dict[str, float]:
-    return {**{f"v_converter_{k}": bus_dc.nominal_voltage for k in range(1, n_converters + 1)},
-            "v_dc": bus_dc.nominal_voltage, "soc": 0.5, "v1": 0.0}
 
 
 def _check_count(topology: str, n_converters: Any) -> None:
