@@ -95,7 +95,7 @@ def test_unrolled_newton_matches_the_rootfinder_and_jit_matches_the_vm():
     profile = {"load": profiles.step(0.1, 10.0, 40.0), "speed_ref": 1000.0}
     args = dict(t_end=0.3, step=1e-3, u0={"throttle": 0.0})
     rf = simulate(plant, x0, [speed_loop()], profile, **args).frame
-    unrolled = simulate(plant, x0, [speed_loop()], profile, newton_iterations=4, **args)
+    unrolled = simulate(plant, x0, [speed_loop()], profile, newton_iterations=4, jit=False, **args)
     np.testing.assert_allclose(unrolled.frame, rf, rtol=1e-8, atol=1e-8)
     compiled = simulate(plant, x0, [speed_loop()], profile, newton_iterations=4, jit=True, **args)
     if compiled.settings["notes"]:

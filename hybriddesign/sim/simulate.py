@@ -62,7 +62,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
@@ -73,6 +72,7 @@ import pandas as pd
 from hybriddesign.control.laws import Controller, HostLaw, TracedLaw
 from hybriddesign.powertrain import discretise
 from hybriddesign.powertrain.plant import Plant
+from hybriddesign.sim import cache
 from hybriddesign.sim.profiles import Profile, sample
 from hybriddesign.sim.rollout import Event, HostSampler, roll_out
 
@@ -86,7 +86,8 @@ class SimResult:
     ``frame``: DataFrame indexed by ``time_s`` with one column per state, input,
     disturbance and output (a name used twice gets its kind appended to the later
     one: ``level_output``). ``events``: empty for a complete run. ``settings``:
-    integrator, step, JIT status, build and run wall times [s]. ``diagnostics``: per
+    integrator, step, JIT status, whether the compiled kernel came from the cache
+    (``kernel_cached``, ``None`` without JIT), build (with compilation) and run wall times [s]. ``diagnostics``: per
     host law, a DataFrame indexed by ``time_s`` of its calls (``call_s`` wall time and
     what the law reported: status, iterations, ...).
     """
@@ -208,18 +209,36 @@ def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
     return ca.Function("closed_loop_step", [carry, w], outputs), measure
 
 
-def _compile(fn: ca.Function, jit: bool, notes: list[str]) -> ca.Function:
-    if not jit:
-        return fn
+COMPILE_S = 0.3  # compiler start-up [s]
+COMPILE_S_PER_OP = 1e-3  # gcc -O2 time per instruction [s]
+VM_S_PER_OP = 1.2e-8  # virtual-machine time per instruction and step [s]
+
+
+def _choose_jit(fn: ca.Function, n_steps: int, flags: tuple[str, ...]) -> bool:
+    """Compile when the kernel is cached, or when the virtual machine would take longer than compiling.
+
+    Rates measured on the closed loops of ``benchmarks/simulation.py`` (2-core x86-64,
+    gcc -O2): the virtual machine spends about :data:`VM_S_PER_OP` per instruction
+    and step, the compiler about :data:`COMPILE_S_PER_OP` per instruction.
+    """
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            args = fn.sx_in()
-            return ca.Function(fn.name() + "_jit", args, fn.call(args),
-                               {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
+        if cache.cached(fn, flags):
+            return True
+    except RuntimeError:  # no compiler
+        return False
+    ops = fn.n_instructions()
+    return n_steps * ops * VM_S_PER_OP > COMPILE_S + ops * COMPILE_S_PER_OP
+
+
+def _compile(fn: ca.Function, jit: bool, flags: tuple[str, ...], notes: list[str]) -> tuple[ca.Function, bool | None]:
+    """``fn`` compiled through the kernel cache (or as is); and whether the cache held it."""
+    if not jit:
+        return fn, None
+    try:
+        return cache.compiled(fn, flags)
     except RuntimeError as exc:
         notes.append(f"jit failed, ran in the CasADi virtual machine: {str(exc).splitlines()[-1][:200]}")
-        return fn
+        return fn, None
 
 
 def _columns(plant: Plant) -> list[str]:
@@ -273,7 +292,7 @@ def simulate(
     newton_iterations: int | None = None,
     limits: Mapping[str, tuple[float, float]] | None = None,
     u0: Mapping[str, float] | None = None,
-    jit: bool = False,
+    jit: bool | None = None,
     rtol: float = 1e-8,
     residual_limit: float = 1e-6,
     parameters: Mapping[str, float] | None = None,
@@ -293,8 +312,11 @@ def simulate(
         the relative tolerance of cvodes/idas.
     limits : validity ranges ``{column: (low, high)}`` of states or outputs; leaving one is an event.
     u0 : inputs held before the first controller sample (default 0), seen by the first measurement.
-    jit : compile the closed-loop step with the system C compiler (falls back to the
-        CasADi virtual machine, with a note in ``settings``, if compilation fails).
+    jit : compile the closed-loop step with the system C compiler through the kernel
+        cache (:mod:`hybriddesign.sim.cache`; falls back to the CasADi virtual machine,
+        with a note in ``settings``, if compilation fails). ``None``: compile when the
+        kernel is cached or the horizon is long enough to repay the compilation
+        (fixed-step methods with ``newton_iterations`` only).
     residual_limit : largest accepted implicit-step residual, relative to ``1 + |x|_inf``.
     parameters : values of the plant's exposed parameters (default its nominal ``p0``).
     """
@@ -305,19 +327,21 @@ def simulate(
     if unknown:
         raise KeyError(f"simulate: limits for unknown columns {unknown} (columns are {columns})")
     notes: list[str] = []
-    if jit and method in ("cvodes", "idas") or (jit and newton_iterations is None):
+    codegen = method not in ("cvodes", "idas") and newton_iterations is not None
+    if jit and not codegen:
         notes.append(f"jit needs a fixed-step method with newton_iterations set; ran {method} in the virtual machine")
         jit = False
     built = time.perf_counter()
     traced = [c for c in controllers if isinstance(c, TracedLaw)]
     hosts = [c for c in controllers if isinstance(c, HostLaw)]
     layout = _layout(plant, traced, hosts, step)
-    codegen = method not in ("cvodes", "idas") and newton_iterations is not None
     sym = ca.SX if codegen else ca.MX
     integrate = _step_integrator(plant, method, step / substeps, newton_iterations, rtol, sym)
     step_fn, measure = _closed_loop_step(plant, traced, layout, integrate, substeps, sym)
-    step_fn = _compile(step_fn, jit, notes)
     n_steps = max(1, int(round(t_end / step)))
+    if jit is None:
+        jit = codegen and _choose_jit(step_fn, n_steps, cache.FLAGS)
+    step_fn, hit = _compile(step_fn, jit, cache.FLAGS, notes)
     t = np.arange(n_steps + 1) * step
     u0 = dict(u0 or {})
     host_values = {n: float(u0.get(n, 0.0)) for c in hosts for n in c.writes}
@@ -348,7 +372,7 @@ def simulate(
         frame = frame.iloc[:found[0]]
         events = [found[1]]  # earlier than any solver failure, which ends the record
     settings = dict(method=method, step_s=step, substeps=substeps, newton_iterations=newton_iterations,
-                    jit=jit and not notes, build_s=built, run_s=run, notes=notes)
+                    jit=jit and not notes, kernel_cached=hit, build_s=built, run_s=run, notes=notes)
     return SimResult(frame, events, settings, sampler.frames() if sampler else {})
 
 

@@ -1,0 +1,68 @@
+"""The on-disk kernel cache: keys, hits, corrupt entries rebuilt, the automatic JIT choice."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from hybriddesign.sim import cache
+from hybriddesign.sim import simulate as sim
+
+
+@pytest.fixture(autouse=True)
+def empty_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv(cache.ENV, str(tmp_path / "kernels"))
+    try:
+        cache.compiler()
+    except RuntimeError:
+        pytest.skip("no C compiler")
+    return tmp_path / "kernels"
+
+
+def kernel(gain=2.0):
+    x = ca.SX.sym("x", 2)
+    return ca.Function("kernel", [x], [gain * ca.sin(x) + x[0] * x[1]])
+
+
+def test_directory_follows_the_environment(empty_cache, monkeypatch):
+    assert cache.directory() == empty_cache
+    monkeypatch.delenv(cache.ENV)
+    monkeypatch.setenv("XDG_CACHE_HOME", "/somewhere")
+    assert str(cache.directory()) == "/somewhere/hybriddesign"
+
+
+def test_key_depends_on_expression_and_flags():
+    assert cache.key(kernel()) == cache.key(kernel())
+    assert cache.key(kernel()) != cache.key(kernel(3.0))
+    assert cache.key(kernel(), ("-O2",)) != cache.key(kernel(), ("-O1",))
+
+
+def test_miss_then_hit_with_the_same_values(empty_cache):
+    fn = kernel()
+    assert not cache.cached(fn)
+    first, hit = cache.compiled(fn)
+    assert not hit and cache.cached(fn)
+    second, hit = cache.compiled(kernel())
+    assert hit
+    x = np.array([0.3, -1.2])
+    np.testing.assert_array_equal(np.asarray(second(x)), np.asarray(fn(x)))
+    assert not list(empty_cache.glob(".build-*"))  # no temporary left behind
+
+
+@pytest.mark.parametrize("damage", ["library", "sidecar"])
+def test_a_corrupt_entry_is_rebuilt_not_used(empty_cache, damage):
+    fn = kernel()
+    cache.compiled(fn)
+    victim = next(empty_cache.glob("*.so" if damage == "library" else "*.json"))
+    victim.write_bytes(b"garbage")
+    assert not cache.cached(fn)
+    rebuilt, hit = cache.compiled(fn)
+    assert not hit and cache.cached(fn)
+    np.testing.assert_array_equal(np.asarray(rebuilt([0.1, 0.2])), np.asarray(fn([0.1, 0.2])))
+
+
+def test_jit_is_chosen_from_horizon_and_cache():
+    fn = kernel()
+    assert not sim._choose_jit(fn, 10, cache.FLAGS)  # short: the virtual machine is faster
+    assert sim._choose_jit(fn, 10 ** 12, cache.FLAGS)  # long: compiling pays
+    cache.compiled(fn)
+    assert sim._choose_jit(fn, 10, cache.FLAGS)  # cached: free
