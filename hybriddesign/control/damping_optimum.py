@@ -35,7 +35,6 @@ from typing import Iterable, Sequence
 
 import numpy as np
 from numpy.polynomial import polynomial as P
-from scipy import optimize
 
 from hybriddesign.control.lti import step_response, trim
 
@@ -268,6 +267,8 @@ def design_numeric(
     for hi, lo, f_hi, f_lo in zip(grid[:-1], grid[1:], values[:-1], values[1:]):
         if not (np.isfinite(f_lo) and np.isfinite(f_hi)) or f_lo * f_hi > 0:
             continue
+        from scipy import optimize  # imported when a T_e is solved for, not at start-up
+
         t_e = optimize.brentq(mismatch, lo, hi, xtol=1e-14 * lo, rtol=1e-13)
         if abs(mismatch(t_e)) > 1e-8:
             continue  # a sign change through a pole of q(T_e), not a root

@@ -8,7 +8,6 @@ This is the one order of the package: the transfer functions ``(num, den)`` of t
 (:mod:`.loops`) and of the designs (:mod:`.damping_optimum`) are pairs of such arrays;
 ``powertrain.linear.transfer_function`` gives ``numpy.polynomial.Polynomial`` objects
 in the same order (their ``coef``).
-They are converted to scipy's descending order only inside :func:`step_response`.
 :func:`step_metrics` is general: the closed-loop simulations use it too.
 """
 
@@ -20,7 +19,6 @@ from typing import Iterable
 
 import numpy as np
 from numpy.polynomial import polynomial as P
-from scipy import signal
 
 
 def lag_polynomial(time_constants: Iterable[float]) -> np.ndarray:
@@ -44,12 +42,53 @@ def step_response(num: Iterable[float], den: Iterable[float], t: np.ndarray) -> 
     """Unit-step response of num(s)/den(s) (ascending coefficients) at times ``t`` [s].
 
     The system must be proper (deg num <= deg den); ``t`` starts at 0 and is uniform.
+    Exact for a held unit step: the controllable canonical form is discretised with the
+    sampling period (zero-order hold, matrix exponential) and the recursion
+    ``x[k+1] = Ad x[k] + Bd`` evaluated in blocks of powers of ``Ad`` (no per-sample loop).
     """
     b, a = trim(num), trim(den)
     if b.size > a.size:
         raise ValueError(f"step_response: improper system (numerator degree {b.size - 1} > denominator degree {a.size - 1})")
-    _, y = signal.step(signal.lti(b[::-1], a[::-1]), T=np.asarray(t, dtype=float))
-    return np.asarray(y, dtype=float)
+    t = np.asarray(t, dtype=float)
+    n = a.size - 1
+    b = np.concatenate([b, np.zeros(a.size - b.size)]) / a[-1]
+    a = a / a[-1]
+    feedthrough = b[-1]
+    if n == 0 or t.size < 2:
+        return np.full(t.shape, feedthrough)
+    companion = np.zeros((n, n))
+    companion[:-1, 1:] = np.eye(n - 1)
+    companion[-1] = -a[:-1]
+    ad, bd = _zoh(companion, t[1] - t[0])
+    x = _held_recursion(ad, bd, t.size)
+    return x @ (b[:-1] - feedthrough * a[:-1]) + feedthrough
+
+
+def _zoh(a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(Ad, Bd)`` of ``dx/dt = A x + e_n u`` held over ``dt``."""
+    from scipy.linalg import expm
+
+    n = a.shape[0]
+    augmented = np.zeros((n + 1, n + 1))
+    augmented[:n, :n], augmented[n - 1, n] = a, 1.0
+    phi = expm(augmented * dt)
+    return phi[:n, :n], phi[:n, n]
+
+
+def _held_recursion(ad: np.ndarray, bd: np.ndarray, count: int) -> np.ndarray:
+    """States ``x[0..count-1]`` (rows) of ``x[k+1] = Ad x[k] + Bd`` from ``x[0] = 0``, in blocks."""
+    n, block = ad.shape[0], max(1, math.isqrt(count))
+    powers, sums = np.empty((block + 1, n, n)), np.empty((block + 1, n))
+    powers[0], sums[0] = np.eye(n), 0.0
+    for j in range(block):  # Ad^j and x[j] = sum_{i<j} Ad^i Bd
+        powers[j + 1] = ad @ powers[j]
+        sums[j + 1] = ad @ sums[j] + bd
+    starts = np.empty((-(-count // block), n))
+    starts[0] = 0.0
+    for m in range(1, starts.shape[0]):
+        starts[m] = powers[block] @ starts[m - 1] + sums[block]
+    x = np.einsum("jik,mk->mji", powers[:block], starts) + sums[:block]
+    return x.reshape(-1, n)[:count]
 
 
 @dataclass(frozen=True)

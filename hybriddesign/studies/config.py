@@ -46,7 +46,7 @@ import pydantic
 
 from hybriddesign import presets
 from hybriddesign.models.params import Params
-from hybriddesign.studies.registry import Study, StudyKind, kinds, split_preset
+from hybriddesign.studies.registry import Study, StudyKind, kind, kind_names, split_preset
 
 if TYPE_CHECKING:
     from hybriddesign.studies.sweep import Sweep
@@ -290,11 +290,12 @@ def did_you_mean(key: str, known: list[str], accepted: bool = True) -> str:
 
 
 def _kind(name: str, file: str) -> StudyKind:
-    known = kinds()
-    if name not in known:
-        raise ConfigError(file, "kind", f"unknown study kind {name!r}{did_you_mean(name, list(known))}"
+    spec = kind(name)
+    if spec is None:
+        known = kind_names()
+        raise ConfigError(file, "kind", f"unknown study kind {name!r}{did_you_mean(name, known)}"
                           + ("" if known else " (no kinds registered)"))
-    return known[name]
+    return spec
 
 
 def _hardware_refs(top: _TopLevel, spec: StudyKind, file: str) -> dict[str, HardwareRef]:

@@ -1,7 +1,8 @@
 """The registry of study kinds: what a study of each ``kind`` runs.
 
 A capability adds a kind by decorating its study function in a module of
-``hybriddesign/studies/kinds/`` (every module there is imported on first use)::
+``hybriddesign/studies/kinds/`` (a module there is imported when a study names one
+of the kinds its source registers with ``@register("name", ...)``)::
 
     class StepOptions(pydantic.BaseModel):
         model_config = pydantic.ConfigDict(extra="forbid")
@@ -23,8 +24,10 @@ from __future__ import annotations
 import contextlib
 import importlib
 import pkgutil
+import re
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping
 
 import pydantic
@@ -132,12 +135,38 @@ def register(
     return decorate
 
 
-def kinds() -> dict[str, StudyKind]:
-    """All registered kinds (imports every module of ``studies/kinds`` once)."""
+_REGISTER = re.compile(r"""@register\(\s*["']([^"']+)["']""")
+
+
+def _kind_modules() -> dict[str, str]:
+    """Kind name -> module of ``studies/kinds`` that registers it, read from the sources (nothing imported)."""
     from hybriddesign.studies import kinds as package
 
+    found = {}
     for info in pkgutil.iter_modules(package.__path__):
-        importlib.import_module(f"{package.__name__}.{info.name}")
+        source = Path(info.module_finder.path) / f"{info.name}.py"
+        if source.is_file():
+            for name in _REGISTER.findall(source.read_text(encoding="utf-8")):
+                found.setdefault(name, f"{package.__name__}.{info.name}")
+    return found
+
+
+def kind_names() -> list[str]:
+    """The names of every kind, registered or in ``studies/kinds``, without importing them."""
+    return sorted(set(KINDS) | set(_kind_modules()))
+
+
+def kind(name: str) -> StudyKind | None:
+    """The kind ``name``, importing only the module of ``studies/kinds`` that registers it; ``None`` if unknown."""
+    if name not in KINDS and name in (modules := _kind_modules()):
+        importlib.import_module(modules[name])
+    return KINDS.get(name)
+
+
+def kinds() -> dict[str, StudyKind]:
+    """All kinds (imports every module of ``studies/kinds`` once; :func:`kind` imports one)."""
+    for module in sorted(set(_kind_modules().values())):
+        importlib.import_module(module)
     return KINDS
 
 

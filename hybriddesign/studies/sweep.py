@@ -26,7 +26,6 @@ import pandas as pd
 import pydantic
 
 from hybriddesign.models.params import Params
-from hybriddesign.report.plots import label_from_name, new_figure
 from hybriddesign.studies import executors
 from hybriddesign.studies.config import (
     ConfigError, HardwareRef, StudyConfig, build, did_you_mean, set_path, show_value, validate_model,
@@ -309,6 +308,8 @@ def _figure(table: pd.DataFrame, axes: list[str]) -> Any:
     if not metrics or ok.empty:
         return None
     x, y = axes[0], metrics[0]
+    from hybriddesign.report.plots import label_from_name, new_figure  # matplotlib only when plotting
+
     fig, ax = new_figure(xlabel=label_from_name(x), ylabel=label_from_name(y), title=f"{y} against {x}")
     data = ok[[x, y]].dropna()
     if pd.api.types.is_numeric_dtype(data[x]):
