@@ -1,6 +1,6 @@
 """Benchmark of the study runner: its overhead, and a sweep on each executor.
 
-    python -m benchmarks.runner [--points 200] [--repeat 5]
+    python -m benchmarks.runner [--points 200] [--repeat 5] [--json]
 
 Uses the real kind ``reproduce_damping_optimum`` with small options (one order-3
 loop, 50 samples per T_e) so that a point costs a few milliseconds and the
@@ -11,12 +11,18 @@ figures show the runner rather than the physics:
 - a Monte Carlo sweep of ``--points`` points in-process, on a 2-process pool
   (``--jobs 2``), and on a 2-worker Dask LocalCluster (cluster start-up timed
   apart), with the speed-up against in-process.
+
+``--json`` prints the start-up figures instead (median of ``--repeat`` fresh
+processes): ``python_startup_s``, ``validate_quickstart_s``, ``run_quickstart_s``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -82,11 +88,37 @@ def _sweep_row(case: str, wall: float, reference: float, run, note: str = "") ->
             "per_point_ms": f"{1e3 * wall / points:.2f}", "ok": f"{run.metrics['points_ok']}/{points}", "note": note}
 
 
+QUICKSTART = Path(__file__).resolve().parents[1] / "studies" / "quickstart.toml"
+
+
+def _process_s(args: list[str], repeat: int) -> float:
+    """Median wall time [s] of a fresh ``python3`` process running ``args``."""
+    def once() -> float:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, *args], check=True, capture_output=True)
+        return time.perf_counter() - start
+
+    return statistics.median(once() for _ in range(repeat))
+
+
+def start_up(repeat: int) -> dict:
+    """Start-up figures of the command line, each in a fresh process: the interpreter, ``validate`` and ``run``."""
+    cli = ["-c", "from hybriddesign.cli import main; raise SystemExit(main())"]
+    with tempfile.TemporaryDirectory() as tmp:
+        return {"python_startup_s": _process_s(["-c", "pass"], repeat),
+                "validate_quickstart_s": _process_s([*cli, "validate", str(QUICKSTART)], repeat),
+                "run_quickstart_s": _process_s([*cli, "run", str(QUICKSTART), "--out", tmp, "--quiet"], repeat)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=200)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--json", action="store_true", help="print the start-up figures as one JSON object")
     args = parser.parse_args()
+    if args.json:
+        print(json.dumps(start_up(args.repeat), indent=1))
+        return
     print(describe())
     with tempfile.TemporaryDirectory() as tmp:
         print("\nrunner overhead (median of", args.repeat, "runs)")

@@ -8,9 +8,20 @@
     converters' voltage reference (eq. 5.17-5.21) at 1 ms; aim faster than real time.
 
 Run: ``python -m benchmarks.simulation``. Each row names the integrator settings.
+``--json`` prints the end-to-end real-time factors (set-up and compilation included,
+cold and warm kernel cache, JIT chosen by ``simulate``) and the ratio against the same
+passive mission as a per-step scipy BDF loop.
 """
 
 from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+
+import numpy as np
 
 from benchmarks.machine import describe, table
 from hybriddesign import presets
@@ -18,7 +29,8 @@ from hybriddesign.control import damping_optimum as do
 from hybriddesign.control import loops
 from hybriddesign.control.pid import PIDGains, pid_law
 from hybriddesign.powertrain import topologies as T
-from hybriddesign.sim import metrics, profiles
+from hybriddesign.sim import cache, metrics, profiles
+from hybriddesign.sim.profiles import sample
 from hybriddesign.control.laws import TracedLaw, pid_controller
 from hybriddesign.sim.simulate import simulate
 
@@ -48,7 +60,8 @@ MISSION = {  # time_s, bus power_w: take-off, climb, cruise, hover with a payloa
 }
 
 
-def passive_case(period: float = 0.01, **integrator):
+def passive_setup(period: float = 0.01):
+    """``(plant, x0, pid, profile, u0)`` of the passive mission."""
     p = parts()
     topo = T.passive(**p, battery=presets.load("battery", "lipo-12s-10000-25c"),
                      bus=presets.load("bus", "thesis-passive-48v"))
@@ -58,8 +71,39 @@ def passive_case(period: float = 0.01, **integrator):
     pid = pid_controller("bus_pid", gains, period, "bus_voltage", "throttle_cmd", reference=48.0,
                          integral=point.inputs["throttle_cmd"])
     profile = {"load_power": profiles.mission_power(MISSION)}  # the ESCs draw their power at any bus voltage
-    return simulate(topo.plant, point.states, [pid], profile, 600.0, step=period, u0=point.inputs,
+    return topo.plant, point.states, pid, profile, point.inputs
+
+
+def passive_case(period: float = 0.01, **integrator):
+    plant, x0, pid, profile, u0 = passive_setup(period)
+    return simulate(plant, x0, [pid], profile, 600.0, step=period, u0=u0,
                     limits={"bus_voltage": (30.0, 60.0)}, **integrator)
+
+
+def passive_scipy_bdf(period: float = 0.01, t_end: float = 600.0):
+    """The passive mission as a per-step loop: the PID in Python, ``solve_ivp(BDF)`` over each step.
+
+    Returns the final states (by name) and the wall time [s], set-up included.
+    """
+    from scipy.integrate import solve_ivp
+
+    start = time.perf_counter()
+    plant, x0, pid, profile, u0 = passive_setup(period)
+    x, p = plant.pack("states", x0), plant.p0
+    t = np.arange(int(round(t_end / period)) + 1) * period
+    d = sample({**plant.defaults, **profile}, plant.disturbances, t)
+    u = plant.pack("inputs", u0)
+    k = plant.inputs.index("throttle_cmd")
+    rhs = lambda _, xs, n: np.asarray(plant.rhs(xs, u, p, d[:, n])).ravel()  # noqa: E731
+    jac_fn = plant.rhs.jacobian()
+    jac = lambda _, xs, n: np.asarray(jac_fn(xs, u, p, d[:, n], 0)[0])  # noqa: E731  d rhs / d x
+    bus = plant.outputs.index("bus_voltage")
+    state = pid.initial([float(plant.output(x, u, p, d[:, 0])[bus])])
+    for n in range(t.size - 1):
+        outs, state = pid.update(list(state), [float(plant.output(x, u, p, d[:, n])[bus])])
+        u[k] = float(outs[0])
+        x = solve_ivp(rhs, (t[n], t[n + 1]), x, method="BDF", jac=jac, args=(n,), rtol=1e-6, atol=1e-8).y[:, -1]
+    return dict(zip(plant.states, x)), time.perf_counter() - start
 
 
 def semi_active_case(period: float = 1e-3, **integrator):
@@ -137,7 +181,49 @@ def cases(label: str, horizon: float, case, settings_list) -> tuple[list[dict], 
     return rows, reference
 
 
-def main() -> None:
+def end_to_end(case, horizon: float, **integrator) -> dict:
+    """Wall times [s] and real-time factors of ``case``, set-up and compilation included.
+
+    Cold: an empty kernel cache (a temporary directory), JIT chosen by ``simulate``;
+    then one ``jit=True`` run fills the cache (``compile_run_s``); warm: the choice
+    again, now with the kernel cached.
+    """
+    saved = os.environ.get(cache.ENV)
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ[cache.ENV] = tmp
+        try:
+            out = {}
+            for label, jit in (("cold", None), ("compile_run", True), ("warm", None)):
+                start = time.perf_counter()
+                run = case(**integrator, jit=jit)
+                out[f"{label}_s"] = time.perf_counter() - start
+                out[f"{label}_jit"] = run.settings["jit"]
+            out["cold_realtime_x"], out["warm_realtime_x"] = horizon / out["cold_s"], horizon / out["warm_s"]
+            return out
+        finally:
+            os.environ.pop(cache.ENV) if saved is None else os.environ.__setitem__(cache.ENV, saved)
+
+
+BDF_HORIZON_S = 2.0  # the scipy loop takes ~20 ms a step: its rate is measured on the mission's start
+
+
+def summary() -> dict:
+    """The headline numbers as one flat dict (``--json``)."""
+    fixed = dict(method="radau2", newton_iterations=3)
+    passive, semi = end_to_end(passive_case, 600.0, **fixed), end_to_end(semi_active_case, 10.0, **fixed)
+    _, bdf_s = passive_scipy_bdf(t_end=BDF_HORIZON_S)
+    out = {f"passive_{k}": v for k, v in passive.items()} | {f"semi_active_{k}": v for k, v in semi.items()}
+    ratio = (bdf_s / BDF_HORIZON_S) / (passive["warm_s"] / 600.0)  # per simulated second
+    return {**out, "passive_scipy_bdf_horizon_s": BDF_HORIZON_S, "passive_scipy_bdf_s": bdf_s,
+            "passive_vs_scipy_bdf_ratio": ratio}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print the end-to-end headline numbers as one JSON object")
+    if parser.parse_args(argv).json:
+        print(json.dumps(summary(), indent=1))
+        return
     print(describe())
     rows, reference = cases("(a) passive 600 s", 600.0, passive_case, PASSIVE)
     f = reference.frame

@@ -8,11 +8,14 @@ the fuel mass continuous over the grid's range: cold on a medium catalogue (ever
 ``--stride``-th propulsor set, checked against the exhaustive optimum of that
 catalogue), cold on the full one under ``--mip-time-limit``, and warm-started from a
 coarse exhaustive search (3 fuel points, the parts of its top 20) on the full one.
+``--json`` prints the full-catalogue exhaustive search only: its time to the optimum
+on 2 threads and the effective rate (the whole cross product over that time).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import numpy as np
@@ -44,9 +47,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="3 fuel masses instead of 8")
     parser.add_argument("--stride", type=int, default=6, help="propulsor stride of the medium catalogue")
     parser.add_argument("--mip-time-limit", type=float, default=120.0, help="bonmin time limit on the full catalogue, s")
+    parser.add_argument("--json", action="store_true", help="print the full-catalogue search figures as one JSON object")
     args = parser.parse_args(argv)
     options = SizingOptions()
     space = problem(3 if args.quick else 8, payload=2.0)
+    if args.json:
+        full = exhaustive_search(space, options, workers=2)
+        print(json.dumps({"full_catalogue_s": full.seconds, "candidates": full.candidates, "feasible": full.feasible,
+                          "candidates_per_s_effective": full.rate,
+                          "vs_pandas_merge_ratio": None}, indent=1))  # no pandas reference implemented yet
+        return
     medium = space.subset(propulsor=range(0, len(space.axis("propulsor")), args.stride))
     rows = []
 

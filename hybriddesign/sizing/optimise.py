@@ -63,8 +63,9 @@ def _objective(block: Block, figures: Mapping[str, np.ndarray], name: str) -> np
 class SearchResult:
     """Outcome of an exhaustive search.
 
-    ``failures`` counts the infeasible candidates by their most violated constraint;
-    ``best`` holds the top-k feasible designs, best first.
+    ``failures`` counts the infeasible candidates by their most violated constraint
+    (``catalogue_figures`` for those dropped before the search because a part lacks a
+    figure the evaluation needs); ``best`` holds the top-k feasible designs, best first.
     """
 
     objective: str
@@ -76,7 +77,7 @@ class SearchResult:
 
     @property
     def rate(self) -> float:
-        """Candidates evaluated per second."""
+        """Candidates of the whole space per second (dropped ones included: the effective rate)."""
         return self.candidates / self.seconds if self.seconds > 0 else float("inf")
 
     def table(self) -> pd.DataFrame:
@@ -107,7 +108,9 @@ def exhaustive_search(
 ) -> SearchResult:
     """Evaluate every candidate of ``space``; keep the ``top_k`` feasible by ``objective``.
 
-    Blocks of about ``chunk`` candidates are evaluated on ``workers`` threads (numpy
+    Part rows missing a figure the evaluation needs are dropped before the cross
+    product (counted as ``catalogue_figures`` failures). Blocks of about ``chunk``
+    candidates are evaluated on ``workers`` threads (numpy
     releases the GIL; on the 2-core test machine a second thread gives about 1.7 times
     the rate, see ``benchmarks/sizing.py``).
     Ties in the objective are broken by the lower candidate index.
@@ -115,8 +118,13 @@ def exhaustive_search(
     _sense(objective)
     names = constraint_names(options)
     t0 = time.perf_counter()
+    full, (space, empty) = space, _complete_rows(space, options, "")
+    dropped = full.size - (0 if empty else space.size)
+    if empty:
+        return SearchResult(objective, full.size, 0, {"catalogue_figures": dropped}, (), time.perf_counter() - t0)
     idx_parts, score_parts = [], []
     counts = np.zeros(len(names), dtype=np.int64)
+    counts[names.index("catalogue_figures")] = dropped
     n_feasible = 0
     with ThreadPoolExecutor(max_workers=workers) as pool:
         jobs = pool.map(lambda b: _search_block(b, options, objective, top_k), blocks(space, options, chunk))
@@ -130,7 +138,7 @@ def exhaustive_search(
     seconds = time.perf_counter() - t0
     best = tuple(design(space, options, int(i)) for i in idx[order])
     failures = {n: int(c) for n, c in zip(names, counts) if c}
-    return SearchResult(objective, space.size, n_feasible, failures, best, seconds)
+    return SearchResult(objective, full.size, n_feasible, failures, best, seconds)
 
 
 @dataclass(frozen=True)
@@ -360,7 +368,8 @@ def _complete_rows(space: SizingSpace, options: SizingOptions, objective: str) -
     """``space`` without the catalogue rows missing a figure (NaN); the first axis left empty.
 
     Such rows fail every search anyway (a NaN slack is a violation); in the NLP a NaN
-    would poison the blended expressions. Prices count only when cost is the objective.
+    would poison the blended expressions. Prices count only when cost is the objective
+    (an exhaustive search passes ``""``: a design without a price is still feasible).
     """
     keep = {}
     for axis in space.axes:
