@@ -23,6 +23,7 @@ from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.evaluate import SizingOptions
 from hybriddesign.sizing.headline import CATALOGUE_KEYS, DesignError, HeadlineDesign, evaluate_design, read_design
 from hybriddesign.studies import config as cfg
+from hybriddesign.studies.registry import kinds
 from hybriddesign.studies.sweep import DISTRIBUTIONS, SWEEP_SETTINGS
 
 from conftest import REPO_ROOT
@@ -47,7 +48,7 @@ values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=4) | st.di
 
 def fields_of(raw: dict) -> list[tuple[str, ...]]:
     """Every key path a config of this kind accepts: top level, options, hardware roles and parameters."""
-    spec = cfg.kinds()[raw["kind"]]
+    spec = kinds()[raw["kind"]]
     paths = [(k,) for k in ("name", "kind", "description", "seed", "hardware", "overrides", "options", "sweep")]
     paths += [("options", name) for name in spec.options.model_fields]
     for role, default in spec.hardware.items():
@@ -113,7 +114,7 @@ def test_unknown_keys_and_whole_tables_validate_or_are_named(tmp_path, data, nam
     st.sampled_from(SWEEP_SETTINGS), values | st.integers(1, 4), max_size=2))
 def test_any_sweep_table_validates_every_point_or_is_named(tmp_path, data, mode, settings_):
     raw = STUDIES["quickstart"]
-    paths = ["options." + k for k in cfg.kinds()[raw["kind"]].options.model_fields] + ["seed", "options.nope", "x.y"]
+    paths = ["options." + k for k in kinds()[raw["kind"]].options.model_fields] + ["seed", "options.nope", "x.y"]
     distribution = st.dictionaries(st.sampled_from(DISTRIBUTIONS), st.lists(st.floats(-1, 3), max_size=3),
                                    min_size=1, max_size=1)
     axis_values = st.lists(values | st.floats(0.1, 2.0), max_size=3) | values | distribution

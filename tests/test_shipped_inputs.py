@@ -6,6 +6,7 @@ import pytest
 
 from hybriddesign.sizing.headline import evaluate_file
 from hybriddesign.studies import config as cfg
+from hybriddesign.studies.registry import kinds
 from hybriddesign.studies.sweep import check_points
 
 from conftest import REPO_ROOT
@@ -21,7 +22,7 @@ def test_the_shipped_inputs_are_found():
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
 def test_shipped_study_loads_validates_and_resolves(path):
     config = cfg.load(path)
-    assert config.study.name and config.study.kind in cfg.kinds()
+    assert config.study.name and config.study.kind in kinds()
     assert cfg.load(config.resolved()).study == config.study  # the resolved config reruns the same study
     if config.sweep is not None:
         assert check_points(config) == []
