@@ -211,3 +211,18 @@ def rigid_body_rhs(p: AirframeParams, state: Any, rotor_speeds: Any, wind: Any =
     rates_dot = [(torques[i] - gyro[i] - p.rotational_drag[i] * rates[i]) / inertia[i] for i in range(3)]
 
     return ops.vector(vel + acc + euler_dot + rates_dot)
+
+
+def with_rotor_count(p: AirframeParams, rotor_count: int) -> AirframeParams:
+    """The same class of airframe with ``rotor_count`` rotors of the same propulsor.
+
+    Mass and inertia scale with the rotor count (thrust-to-weight, disc loading and
+    the point-mass rotor modules kept), the arm length with the rotor spacing
+    (adjacent rotor axes equally far apart: ``l ~ 1 / sin(pi / n)``).
+    """
+    ratio = rotor_count / p.rotor_count
+    arm = p.arm_length * math.sin(math.pi / p.rotor_count) / math.sin(math.pi / rotor_count)
+    inertia = ratio * (arm / p.arm_length) ** 2
+    return p.replace(rotor_count=rotor_count, mass=p.mass * ratio, arm_length=arm,
+                     inertia_xx=p.inertia_xx * inertia, inertia_yy=p.inertia_yy * inertia,
+                     inertia_zz=p.inertia_zz * inertia)

@@ -176,3 +176,25 @@ def steady_duty(p: PropulsorParams, speed: Any, bus_voltage: Any) -> Any:
 def esc_current_margin(p: PropulsorParams, speed: Any, duty: Any, bus_voltage: Any) -> Any:
     """ESC rating minus the motor current, A (negative: the ESC is overloaded)."""
     return p.max_current - motor_current(p, speed, duty, bus_voltage)
+
+
+def mechanical_time_constant(p: PropulsorParams, speed: Any) -> Any:
+    """Small-signal rotor-speed lag ``T_m``, s, at ``speed`` under a fixed duty (eq. 3.83 linearised).
+
+    ``d(dw/dt)/dw = -(k^2 / R_eq + 2 K_Q w) / J`` (friction slope neglected), so
+    ``T_m = J / (k^2 / R_eq + 2 K_Q w)``: the lag T_P of the rate loop (sec. 5.5.1).
+    """
+    return p.inertia / (p.motor_constant**2 / p.resistance + 2.0 * p.torque_constant * speed)
+
+
+def drive_power(p: PropulsorParams, speed: Any, shaft_torque: Any) -> Any:
+    """Electrical power drawn from the DC bus by one drive, W, at ``speed`` and ``shaft_torque``.
+
+    The motor delivers ``shaft_torque`` (propeller drag plus rotor acceleration
+    ``J dw/dt``) and its loss torque, so ``i = (Q + k i0 tanh(w/w_s)) / k`` (eq. 3.83)
+    and ``P = (k w i + R_eq i^2) / eta_esc`` (eq. 3.82 and the ESC balance of
+    :func:`bus_current`). Braking (``i < 0``) is not regenerated: the formula then
+    returns the (negative) motoring expression unchanged.
+    """
+    current = (shaft_torque + friction_torque(p, speed)) / p.motor_constant
+    return (p.motor_constant * speed * current + p.resistance * current * current) / p.esc_efficiency
