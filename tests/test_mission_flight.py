@@ -49,7 +49,7 @@ def _step(rotors, axis, size=1.0, t_end=12.0, h=0.005):
     n = int(t_end / h)
     reference = np.zeros((10, n))
     reference[fc.REFERENCE.index(axis)] = size
-    states, outputs = fl.fly(plant, fl.hover_state(plant, v), reference, np.zeros((3, n)), h)
+    states, outputs = fl.Flight(plant, h)(fl.hover_state(plant, v), reference, np.zeros((3, n)))
     return v, plant, states, outputs
 
 

@@ -7,7 +7,7 @@ the ESC speed loop with the drive's mechanical time constant), the vehicle mass
 its inputs are the reference (:data:`~hybriddesign.control.flight.REFERENCE`), its
 disturbances the NED wind. The bus power is the sum of the drives' electrical power
 from rotor speeds and shaft torques (propeller drag plus rotor acceleration).
-:func:`fly` integrates it on a fixed grid by RK4 (:mod:`hybriddesign.powertrain.discretise`)
+:class:`Flight` integrates it on a fixed grid by RK4 (:mod:`hybriddesign.powertrain.discretise`)
 as one compiled ``mapaccum`` loop.
 """
 
@@ -106,17 +106,31 @@ def hover_state(plant: Plant, v: Vehicle, position=(0.0, 0.0, 0.0), mass: float 
     return plant.pack("states", values)
 
 
-def fly(plant: Plant, x0: np.ndarray, reference: np.ndarray, wind: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """States ``(nx, N + 1)`` and outputs ``(ny, N)`` under ``reference`` ``(10, N)`` and ``wind`` ``(3, N)``.
+class Flight:
+    """Fixed-step RK4 of a closed-loop plant (:mod:`hybriddesign.powertrain.discretise`), compiled
+    as ``mapaccum`` loops of ``chunk`` steps built once and reused."""
 
-    RK4 with the step ``step`` (s), inputs held over each step; one compiled loop.
-    """
-    n = reference.shape[1]
-    if wind.shape != (3, n):
-        raise ValueError(f"fly: wind has shape {wind.shape}, expected (3, {n}) like the reference")
-    step_fn = discretise.rk4_step(plant, step)
-    states = np.asarray(step_fn.mapaccum(n)(x0, reference, plant.p0, wind))
-    before = np.column_stack([x0, states[:, :-1]])
-    outputs = np.asarray(plant.output.map(n)(before, reference, np.tile(plant.p0[:, None], (1, n)), wind))
-    return np.column_stack([x0, states]), outputs
+    def __init__(self, plant: Plant, step: float, chunk: int = 500) -> None:
+        self.plant, self.step, self.chunk = plant, step, chunk
+        self._states = discretise.rk4_step(plant, step).mapaccum(chunk)
+        self._outputs = plant.output.map(chunk)
 
+    def __call__(self, x0: np.ndarray, reference: np.ndarray, wind: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States ``(nx, N + 1)`` and outputs ``(ny, N)`` under ``reference`` ``(10, N)`` and ``wind`` ``(3, N)``;
+        inputs held over each step."""
+        n = reference.shape[1]
+        if wind.shape != (3, n):
+            raise ValueError(f"fly: wind has shape {wind.shape}, expected (3, {n}) like the reference")
+        pad = -n % self.chunk
+        u = np.pad(reference, ((0, 0), (0, pad)), mode="edge")
+        d = np.pad(wind, ((0, 0), (0, pad)), mode="edge")
+        p = np.tile(self.plant.p0[:, None], (1, self.chunk))
+        states, outputs, x = [], [], np.asarray(x0, float)
+        for k in range(0, n + pad, self.chunk):
+            cols = slice(k, k + self.chunk)
+            X = np.asarray(self._states(x, u[:, cols], self.plant.p0, d[:, cols]))
+            before = np.column_stack([x, X[:, :-1]])
+            outputs.append(np.asarray(self._outputs(before, u[:, cols], p, d[:, cols])))
+            states.append(X)
+            x = X[:, -1]
+        return np.column_stack([x0, *states])[:, :n + 1], np.hstack(outputs)[:, :n]
