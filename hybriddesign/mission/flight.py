@@ -66,6 +66,13 @@ def drives_power(v: Vehicle, speeds, accelerations):
     return sum(pr.drive_power(p, w, pr.torque(p, w) + p.inertia * a) for w, a in zip(speeds, accelerations))
 
 
+def thrust_power(v: Vehicle, thrust):
+    """DC-bus power, W, of the drives sharing ``thrust`` (N) equally at steady rotor speeds (eq. 3.133, 3.135)."""
+    n = int(v.airframe.rotor_count)
+    speed = pr.hover_speed(v.propulsor, thrust / n)
+    return n * pr.drive_power(v.propulsor, speed, pr.torque(v.propulsor, speed))
+
+
 def closed_loop_plant(v: Vehicle, cascade: fc.FlightCascade) -> Plant:
     """The vehicle with its cascade as one plant (module doc); ``mass`` is a state."""
     names = rotors(v)

@@ -162,6 +162,11 @@ def rotor_wrench(p: AirframeParams, rotor_speeds: Any) -> list:
     return [sum(gamma[row, i] * squares[i] for i in range(len(squares))) for row in range(4)]
 
 
+def drag_force(p: AirframeParams, air_velocity: Any) -> list:
+    """Aerodynamic drag per NED axis, N: ``-K_dr0 v - K_dr1 v |v|`` on the air-relative velocity (eq. 2.22-2.23)."""
+    return [-p.linear_drag[i] * v - p.quadratic_drag[i] * v * ops.hard_abs(v) for i, v in enumerate(air_velocity)]
+
+
 def rigid_body_rhs(p: AirframeParams, state: Any, rotor_speeds: Any, wind: Any = (0.0, 0.0, 0.0)) -> Any:
     """Time derivative of the 12-state 6-DOF multirotor (Newton-Euler, eq. 2.10-2.23).
 
@@ -188,12 +193,8 @@ def rigid_body_rhs(p: AirframeParams, state: Any, rotor_speeds: Any, wind: Any =
     fz, *torques = rotor_wrench(p, rotor_speeds)
     rot = rotation_matrix(phi, theta, psi)
 
-    acc = []
-    for i in range(3):
-        v_rel = vel[i] - wind[i]
-        drag = -p.linear_drag[i] * v_rel - p.quadratic_drag[i] * v_rel * ops.hard_abs(v_rel)
-        gravity = p.mass * GRAVITY if i == 2 else 0.0
-        acc.append((rot[i, 2] * fz + gravity + drag) / p.mass)
+    drag = drag_force(p, [vel[i] - wind[i] for i in range(3)])
+    acc = [(rot[i, 2] * fz + (p.mass * GRAVITY if i == 2 else 0.0) + drag[i]) / p.mass for i in range(3)]
 
     t_eb = euler_rate_matrix(phi, theta)
     euler_dot = [sum(t_eb[i, j] * rates[j] for j in range(3)) for i in range(3)]

@@ -153,3 +153,14 @@ def margins(p: BatteryParams, current: Any, terminal_voltage: Any) -> dict[str, 
         "current": max_current(p) - current,
         "cutoff": terminal_voltage - p.cells_series * p.cutoff_voltage,
     }
+
+
+def current_for_power(p: BatteryParams, soc: Any, power: Any) -> Any:
+    """Discharge current, A, delivering ``power`` W at the terminals of the R_int model (eq. 4.5-4.7).
+
+    The root of ``(v_oc - R i) i = P`` nearer zero: ``i = 2 P / (v_oc + sqrt(v_oc^2 - 4 R P))``
+    (the form without cancellation; negative ``power`` charges). Real only while
+    ``P <= v_oc^2 / (4 R)``, the pack's maximum power.
+    """
+    v_oc, r = ocv(p, soc), resistance(p, soc)
+    return 2.0 * power / (v_oc + ops.sqrt(v_oc * v_oc - 4.0 * r * power))
