@@ -5,10 +5,10 @@ import pytest
 
 from hybriddesign import presets
 from hybriddesign.control import flight as fc
+from hybriddesign.mission import flight as fl
 from hybriddesign.models import airframe as af
 from hybriddesign.models import ops
 from hybriddesign.models import propulsor as pr
-from hybriddesign.mission import flight as fl
 
 HEXA = presets.load("airframe", "hexa-x-17in-10kg")
 PROP = presets.load("propulsor", "tmotor-mn4014-400-p17x5.8")
@@ -32,7 +32,7 @@ def test_mechanical_time_constant_is_the_rotor_pole():
 def test_rotor_count_variant_keeps_disc_loading_and_spacing(rotors):
     frame = af.with_rotor_count(HEXA, rotors)
     assert af.hover_rotor_speeds(frame)[0] == pytest.approx(af.hover_rotor_speeds(HEXA)[0])
-    spacing = lambda f: 2 * f.arm_length * np.sin(np.pi / f.rotor_count)  # noqa: E731
+    spacing = lambda f: 2 * f.arm_length * np.sin(np.pi / f.rotor_count)
     assert spacing(frame) == pytest.approx(spacing(HEXA))
 
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from hybriddesign import presets
-from hybriddesign.models import airframe as af
 from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
 from hybriddesign.mission.wind import Wind, sample
+from hybriddesign.models import airframe as af
 from hybriddesign.sim.profiles import mission_power
 
 VEHICLE = fl.Vehicle(presets.load("airframe", "hexa-x-17in-10kg"), presets.load("propulsor", "tmotor-mn4014-400-p17x5.8"),

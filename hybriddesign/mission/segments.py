@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -184,36 +185,43 @@ def plan(mission: Mission, step: float) -> list[tuple[Segment, np.ndarray, np.nd
     start, out = np.zeros(3), []
     for segment in mission.segments:
         duration, end = segment_duration(segment, start, mission.accel)
-        out.append((segment, start, end, max(1, int(round(duration / step)))))
+        out.append((segment, start, end, max(1, round(duration / step))))
         start = end
     return out
 
 
 def fly_mission(vehicle: fl.Vehicle, mission: Mission, cascade: fc.FlightCascade | None = None,
                 step: float = 0.005) -> FlownMission:
-    """Fly ``mission`` with the 6-DOF closed loop; payload segments change the mass state."""
+    """Fly ``mission`` on its trapezoidal references with the 6-DOF closed loop."""
+    legs = [(segment.mass_change, reference(segment, start, mission.accel, np.arange(n) * step))
+            for segment, start, _, n in plan(mission, step)]
+    return fly_references(vehicle, legs, mission.wind, step, cascade)
+
+
+def fly_references(vehicle: fl.Vehicle, legs: list[tuple[float, np.ndarray]], wind: Wind, step: float,
+                   cascade: fc.FlightCascade | None = None) -> FlownMission:
+    """Fly the legs ``(mass change at the leg's start, reference (10, n))`` one after another."""
     cascade = cascade or fc.design_cascade(vehicle.airframe, vehicle.rotor_lag, step)
     plant = fl.closed_loop_plant(vehicle, cascade)
     fly = fl.Flight(plant, step)
-    legs = plan(mission, step)
-    total = sum(n for *_, n in legs)
-    wind = sample(mission.wind, np.arange(total) * step)
+    total = sum(ref.shape[1] for _, ref in legs)
+    gusts = sample(wind, np.arange(total) * step)
     x, k, mass = fl.hover_state(plant, vehicle), 0, plant.index("states", "mass")
     refs, states, outputs, ends = [], [], [], []
-    for segment, start, _, n in legs:
+    for mass_change, ref in legs:
+        n = ref.shape[1]
         x = x.copy()
-        x[mass] += segment.mass_change
-        ref = reference(segment, start, mission.accel, np.arange(n) * step)
-        X, Y = fly(x, ref, wind[:, k:k + n])
+        x[mass] += mass_change
+        X, Y = fly(x, ref, gusts[:, k:k + n])
         refs.append(ref), states.append(X[:, :-1]), outputs.append(Y)
         x, k = X[:, -1], k + n
         ends.append(k * step)
     ref, X, Y = (np.hstack(a) for a in (refs, states, outputs))
-    named = lambda names, rows, unit: {f"{s}{unit}": rows[plant.index("states", s)] for s in names}  # noqa: E731
+    named = lambda names, rows, unit: {f"{s}{unit}": rows[plant.index("states", s)] for s in names}
     series = {"time_s": np.arange(total) * step, **named(("x", "y", "z"), X, "_m"),
               **named(("vx", "vy", "vz"), X, "_m_s"), **named(("phi", "theta", "psi"), X, "_rad"),
               **named(fl.rotors(vehicle), X, "_rad_s"), "mass_kg": X[mass],
               **{f"{a}_ref_m": ref[i] for i, a in enumerate("xyz")},
               "power_w": Y[plant.outputs.index("bus_power")], "fuel_flow_kg_s": Y[plant.outputs.index("fuel_flow")],
-              **{f"wind_{a}_m_s": wind[i] for i, a in enumerate("ned")}}
+              **{f"wind_{a}_m_s": gusts[i] for i, a in enumerate("ned")}}
     return FlownMission(series, tuple(ends))

@@ -21,11 +21,12 @@ solver's last point (:attr:`Trajectory.violations`).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import casadi as ca
 import numpy as np
+from scipy import interpolate, optimize
 
 from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
@@ -228,7 +229,7 @@ class _Builder:
             times.append((t0 + np.linspace(0.0, duration, n + 1))[cut])
             states.append(sol[f"x{k}"][:, cut])
             u = sol[f"u{k}"]
-            inputs.append((np.column_stack([u, u[:, -1]]) if cut.stop == n + 1 else u))
+            inputs.append(np.column_stack([u, u[:, -1]]) if cut.stop == n + 1 else u)
             durations.append(duration)
             t0 += duration
         X, U = np.hstack(states), np.hstack(inputs)
@@ -236,3 +237,51 @@ class _Builder:
         return Trajectory(sol.success, sol.status, sol.iterations, sol.solve_s, np.concatenate(times),
                           dict(zip(STATES, X)), dict(zip(INPUTS, U)), power, tuple(durations), tuple(starts),
                           violations)
+
+
+def references(result: Trajectory, mission: sg.Mission, step: float) -> list[tuple[float, np.ndarray]]:
+    """The optimal trajectory as cascade references per leg on the grid ``step`` (for :func:`.segments.fly_references`).
+
+    Position and speed by cubic Hermite interpolation of the nodes, acceleration its derivative.
+    """
+    legs, t0 = [], 0.0
+    bounds = [*result.leg_nodes, len(result.time)]
+    for k, (segment, duration) in enumerate(zip(mission.segments, result.durations)):
+        nodes = slice(bounds[k], bounds[k + 1] + 1)
+        t = result.time[nodes] - t0
+        n = max(1, round(duration / step))
+        grid = np.arange(n) * step
+        ref = np.zeros((10, n))
+        for i, (p, v) in enumerate((("x", "vx"), ("y", "vy"), ("z", "vz"))):
+            spline = interpolate.CubicHermiteSpline(t, result.states[p][nodes], result.states[v][nodes])
+            ref[i], ref[3 + i], ref[6 + i] = spline(grid), spline(grid, 1), spline(grid, 2)
+        legs.append((segment.mass_change, ref))
+        t0 += duration
+    return legs
+
+
+def best_range_speed(v: fl.Vehicle, wind: float = 0.0) -> float:
+    """Air speed minimising the bus energy per ground distance of the power model (level flight into ``wind`` m/s)."""
+    weight = v.airframe.mass * GRAVITY
+
+    def per_distance(speed: float) -> float:
+        drag = -af.drag_force(v.airframe, [speed + wind, 0.0, 0.0])[0]
+        return float(fl.thrust_power(v, math.hypot(weight, drag))) / speed
+
+    return float(optimize.minimize_scalar(per_distance, bounds=(0.5, 80.0), method="bounded").x)
+
+
+def cruise_speed_check(v: fl.Vehicle, battery: bt.BatteryParams, length: float = 4000.0,
+                       nodes: int = 40) -> tuple[float, float, Trajectory]:
+    """``(optimal cruise speed, best-range speed, trajectory)`` of a minimum-energy straight leg with the
+    power and attitude limits relaxed (the unconstrained optimum of the power model)."""
+    leg = sg.from_mapping("long leg", {"accel_m_s2": 2.0, "segments": [
+        {"kind": "takeoff", "altitude_m": 10.0, "speed_m_s": 2.0},
+        {"kind": "cruise", "to_m": [length, 0.0], "speed_m_s": 10.0},
+        {"kind": "landing", "speed_m_s": 2.0}]})
+    free = Limits(max_speed=80.0, max_tilt=math.radians(70.0), thrust_to_weight=4.0, generator_power=1e4,
+                  battery_power=1e4, soc=(0.0, 1.0), soc_final=0.0)
+    result = optimise(v, battery, leg, {"energy": 1.0}, free, nodes=nodes)
+    first, last = result.leg_nodes[1], result.leg_nodes[2]
+    middle = slice(first + (last - first) // 4, last - (last - first) // 4)
+    return float(np.median(np.hypot(result.states["vx"], result.states["vy"])[middle])), best_range_speed(v), result
