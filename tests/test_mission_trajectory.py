@@ -25,7 +25,7 @@ def test_min_energy_cruise_speed_is_the_best_range_speed():
 def test_flown_optimum_tracks_and_burns_the_fuel_it_planned():
     mission = sg.load("dash")
     result = tr.optimise(VEHICLE, BATTERY, mission, {"fuel": 1.0}, nodes=30)
-    flown = sg.fly_references(VEHICLE, tr.references(result, mission, 0.005), mission.wind, 0.005)
+    flown = sg.fly_references(VEHICLE, tr.references(result, mission, VEHICLE, 0.005), mission.wind, 0.005)
     assert flown.tracking_error < 2.0
     assert flown.fuel == pytest.approx(result.states["fuel"][-1], rel=0.05)
 

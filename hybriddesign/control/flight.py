@@ -7,9 +7,12 @@ Loops, innermost first (each designed on the closed loop below it as a lag, eq. 
   eq. 5.22-5.28); output a torque, N m;
 - attitude (ZYX Euler angles): I+P with feed-forward on the rate loop
   (:func:`~.damping_optimum.attitude_loop`, eq. 5.29-5.33); output a body-rate reference;
-- speed (north, east, down): I+P with feed-forward on ``1/s`` and the lag of the loop
-  below (the attitude loop for the horizontal axes, the rotor lag for the vertical one),
-  by eq. 5.30-5.32; output an acceleration, turned into tilt references and a thrust;
+- speed (north, east, down): PI on ``1/s`` and the lag of the loop below (the attitude
+  loop for the horizontal axes, the rotor lag for the vertical one), by eq. 5.30-5.32, with
+  the reference's acceleration as feed-forward; output an acceleration, turned into tilt
+  references and a thrust. P acts on the error here, not on the measurement (I+P): with
+  I+P the integrator would have to take up ``K_R`` times every change of the speed
+  reference, a position error of ``T_I`` times the speed change on a trajectory;
 - position: a P loop on the speed loop, ``K = D2 / T_e`` (damping optimum of an
   integrator with a lag), with speed and acceleration feed-forward of the reference.
 
@@ -76,9 +79,9 @@ def design_cascade(
 
 
 def _speed_loop(lag: float, ratios: Sequence[float]) -> do.Design:
-    """I+P from acceleration command to speed, ``1 / (s (1 + T s))`` (eq. 5.30-5.32)."""
+    """PI from acceleration command to speed, ``1 / (s (1 + T s))`` (eq. 5.30-5.32)."""
     k_r, t_i = do.pi_integrator_lag(1.0, lag, ratios)
-    return do.make_design("I+P", k_r, t_i, 0.0, [1.0], [0.0, 1.0, lag], ratios)
+    return do.make_design("PI", k_r, t_i, 0.0, [1.0], [0.0, 1.0, lag], ratios)
 
 
 def _i_p(design: do.Design, integral: Any, measured: Any, reference: Any) -> Any:
@@ -103,7 +106,7 @@ def cascade_law(cascade: FlightCascade, airframe: af.AirframeParams, state: Any,
     gains = (cascade.position_gain, cascade.position_gain, cascade.altitude_gain)
     v_ref = [r[3 + i] + gains[i] * (r[i] - pos[i]) for i in range(3)]
     loops = (cascade.speed[0], cascade.speed[0], cascade.speed[1])
-    acc = [r[6 + i] + _i_p(loops[i], c[i], vel[i], v_ref[i]) for i in range(3)]
+    acc = [r[6 + i] + loops[i].gain * (v_ref[i] - vel[i] + c[i] / loops[i].integral_time) for i in range(3)]
 
     psi = eta[2]
     forward = ops.cos(psi) * acc[0] + ops.sin(psi) * acc[1]

@@ -239,22 +239,30 @@ class _Builder:
                           violations)
 
 
-def references(result: Trajectory, mission: sg.Mission, step: float) -> list[tuple[float, np.ndarray]]:
+def references(result: Trajectory, mission: sg.Mission, v: fl.Vehicle, step: float) -> list[tuple[float, np.ndarray]]:
     """The optimal trajectory as cascade references per leg on the grid ``step`` (for :func:`.segments.fly_references`).
 
-    Position and speed by cubic Hermite interpolation of the nodes, acceleration its derivative.
+    Position and speed by cubic Hermite interpolation of the nodes; the acceleration
+    feed-forward is the point mass's own (thrust, drag in the steady wind, gravity),
+    held over each interval like the thrust.
     """
-    legs, t0 = [], 0.0
+    legs, t0, base = [], 0.0, v.airframe.mass
     bounds = [*result.leg_nodes, len(result.time)]
+    s, u = result.states, result.inputs
+    wind = np.asarray(mission.wind.steady, float)
     for k, (segment, duration) in enumerate(zip(mission.segments, result.durations)):
+        base += segment.mass_change
         nodes = slice(bounds[k], bounds[k + 1] + 1)
         t = result.time[nodes] - t0
-        n = max(1, round(duration / step))
-        grid = np.arange(n) * step
-        ref = np.zeros((10, n))
-        for i, (p, v) in enumerate((("x", "vx"), ("y", "vy"), ("z", "vz"))):
-            spline = interpolate.CubicHermiteSpline(t, result.states[p][nodes], result.states[v][nodes])
-            ref[i], ref[3 + i], ref[6 + i] = spline(grid), spline(grid, 1), spline(grid, 2)
+        grid = np.arange(max(1, round(duration / step))) * step
+        ref = np.zeros((10, grid.size))
+        mass = base - s["fuel"][nodes]
+        drag = af.drag_force(v.airframe, [s[q][nodes] - wind[i] for i, q in enumerate(("vx", "vy", "vz"))])
+        held = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 1)
+        for i, (p, q, f) in enumerate((("x", "vx", "fx"), ("y", "vy", "fy"), ("z", "vz", "fz"))):
+            spline = interpolate.CubicHermiteSpline(t, s[p][nodes], s[q][nodes])
+            acc = (u[f][nodes] + drag[i] + (mass * GRAVITY if i == 2 else 0.0)) / mass
+            ref[i], ref[3 + i], ref[6 + i] = spline(grid), spline(grid, 1), acc[held]
         legs.append((segment.mass_change, ref))
         t0 += duration
     return legs

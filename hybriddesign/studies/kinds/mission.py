@@ -1,0 +1,213 @@
+"""Study kinds ``mission`` (trajectory optimisation with the power unit, flown by the 6-DOF model) and
+``flight_step_responses`` (the sec. 5.5 cascade on quad X, hexa and octo)."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+import pydantic
+from matplotlib.figure import Figure
+
+from hybriddesign.control import flight as fc
+from hybriddesign.control.lti import step_metrics, step_response
+from hybriddesign.mission import flight as fl
+from hybriddesign.mission import segments as sg
+from hybriddesign.mission import trajectory as tr
+from hybriddesign.models import airframe as af
+from hybriddesign.models import battery as bt
+from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
+
+HARDWARE = {"airframe": "airframe/hexa-x-17in-10kg", "propulsor": "propulsor/tmotor-mn4014-400-p17x5.8",
+            "engine": "engine/zenoah-g320rc", "generator": "generator/maytech-mto6374-170",
+            "battery": "battery/tattu-6s-10000-25c"}
+
+
+class MissionOptions(pydantic.BaseModel):
+    """Options of ``mission``: the mission file, the objective weights, the OCP settings and limits."""
+
+    model_config = pydantic.ConfigDict(extra="forbid")
+
+    mission: str = "inspection"
+    objective: dict[Literal["fuel", "energy", "time"], pydantic.confloat(ge=0)] = {"fuel": 1.0}
+    nodes: int = pydantic.Field(100, ge=10, le=2000, description="collocation intervals over the moving legs")
+    rotor_count: Literal[4, 6, 8] = 6
+    soc0: float = pydantic.Field(0.8, gt=0, lt=1)
+    soc_final: float | None = pydantic.Field(None, ge=0, le=1, description="SoC at the end at least; None: soc0")
+    soc_window: tuple[float, float] = (0.2, 0.95)
+    max_speed_m_s: float = pydantic.Field(20.0, gt=0)
+    max_climb_m_s: float = pydantic.Field(3.0, gt=0)
+    max_tilt_deg: float = pydantic.Field(30.0, gt=0, lt=80)
+    thrust_to_weight: float = pydantic.Field(2.0, gt=1)
+    battery_power_w: float = pydantic.Field(2000.0, gt=0)
+    charge_power_w: float = pydantic.Field(500.0, ge=0)
+    conversion_efficiency: float = pydantic.Field(0.75, gt=0, le=1, description="generator + rectifier, shaft to bus")
+    step_s: float = pydantic.Field(0.005, gt=0, le=0.01, description="6-DOF integration step")
+    controller_tilt_margin_deg: float = pydantic.Field(
+        15.0, ge=0, description="tilt authority of the flight cascade above the planned max_tilt_deg, to correct errors")
+
+
+def vehicle(study: Study, rotor_count: int, efficiency: float) -> fl.Vehicle:
+    h = study.hardware
+    frame = af.with_rotor_count(af.with_propulsor(h["airframe"], h["propulsor"]), rotor_count)
+    return fl.Vehicle(frame, h["propulsor"], h["engine"], efficiency)
+
+
+@register("mission", options=MissionOptions, hardware=HARDWARE)
+def mission(study: Study, ctx: RunContext) -> StudyResult:
+    """Mission trajectory and power split optimised together, flown by the 6-DOF model, against constant speed."""
+    opt: MissionOptions = study.options
+    v = vehicle(study, opt.rotor_count, opt.conversion_efficiency)
+    plan = sg.load(opt.mission)
+    limits = tr.Limits(opt.max_speed_m_s, opt.max_climb_m_s, math.radians(opt.max_tilt_deg), opt.thrust_to_weight,
+                       study.hardware["generator"].continuous_power, opt.battery_power_w, opt.charge_power_w,
+                       opt.soc_window, opt.soc_final)
+    ctx.record_solver("ipopt", nodes=opt.nodes, collocation="radau degree 3", objective=dict(opt.objective))
+    with ctx.stage("trajectory optimisation"):
+        best = tr.optimise(v, study.hardware["battery"], plan, opt.objective, limits, opt.nodes, opt.soc0)
+    cascade = fc.design_cascade(v.airframe, v.rotor_lag, opt.step_s,
+                                max_tilt=math.radians(opt.max_tilt_deg + opt.controller_tilt_margin_deg))
+    with ctx.stage("6-DOF flights"):
+        flown = sg.fly_references(v, tr.references(best, plan, v, opt.step_s), plan.wind, opt.step_s, cascade)
+        baseline = sg.fly_mission(v, plan, cascade, opt.step_s)
+    with ctx.stage("cruise-speed check"):
+        cruise, best_range, _ = tr.cruise_speed_check(v, study.hardware["battery"])
+    metrics = {
+        "converged": int(best.success), "solver_status": best.status, "iterations": best.iterations,
+        "solve_time_s": best.solve_s, "fuel_g": best.states["fuel"][-1] * 1e3,
+        "energy_wh": best.states["energy"][-1] / 3600.0, "duration_s": float(best.time[-1]),
+        "soc_final": best.states["soc"][-1], "worst_violation": best.worst_violation[1],
+        "battery_energy_used_wh": (opt.soc0 - best.states["soc"][-1]) * bt.energy(study.hardware["battery"]) / 3600.0,
+        "tracking_error_max_m": flown.tracking_error, "flown_fuel_g": flown.fuel * 1e3,
+        "baseline_fuel_g": baseline.fuel * 1e3, "baseline_duration_s": float(baseline.series["time_s"][-1]),
+        "baseline_tracking_error_max_m": baseline.tracking_error,
+        "fuel_saving_vs_constant_speed_pct": 100.0 * (baseline.fuel - flown.fuel) / baseline.fuel,
+        "cruise_speed_m_s": cruise, "best_range_speed_m_s": best_range,
+        "cruise_speed_error_pct": 100.0 * abs(cruise - best_range) / best_range,
+    }
+    return StudyResult(metrics=metrics, tables=_tables(best, flown),
+                       figures={"trajectory": _figure(best, flown, baseline)}, notes=[_note(plan, best, metrics)])
+
+
+def _tables(best: tr.Trajectory, flown: sg.FlownMission) -> dict[str, pd.DataFrame]:
+    s = best.states
+    trajectory = pd.DataFrame({"time_s": best.time, "x_m": s["x"], "y_m": s["y"], "z_m": s["z"],
+                               "speed_m_s": np.sqrt(s["vx"] ** 2 + s["vy"] ** 2 + s["vz"] ** 2),
+                               "bus_power_w": best.bus_power, "generator_power_w": best.inputs["generator_power"],
+                               "battery_power_w": best.bus_power - best.inputs["generator_power"],
+                               "fuel_g": s["fuel"] * 1e3, "soc": s["soc"]})
+    every = max(1, int(round(0.1 / (flown.series["time_s"][1] - flown.series["time_s"][0]))))
+    rotors = [k for k in flown.series if k.startswith("rotor_")]
+    profile = pd.DataFrame({k: flown.series[k][::every] for k in ("time_s", "x_m", "y_m", "z_m", "power_w", *rotors)})
+    return {"trajectory": trajectory, "load_power": profile}
+
+
+def _figure(best: tr.Trajectory, flown: sg.FlownMission, baseline: sg.FlownMission) -> Figure:
+    fig = Figure(figsize=(12, 8), layout="constrained")
+    path = fig.add_subplot(2, 2, 1, projection="3d")
+    speed, power, energy = (fig.add_subplot(2, 2, k) for k in (2, 3, 4))
+    s, f, b = best.states, flown.series, baseline.series
+    path.plot(s["x"], s["y"], -s["z"], label="optimal (point mass)")
+    path.plot(f["x_m"], f["y_m"], -f["z_m"], lw=0.8, label="flown (6-DOF)")
+    path.plot(b["x_m"], b["y_m"], -b["z_m"], lw=0.8, ls="--", label="constant speed")
+    half = 0.5 * max(np.ptp(s["x"]), np.ptp(s["y"]), 1.0)
+    path.set(xlabel="north [m]", ylabel="east [m]", zlabel="altitude [m]",
+             xlim=(np.mean(s["x"]) - half, np.mean(s["x"]) + half), ylim=(np.mean(s["y"]) - half, np.mean(s["y"]) + half))
+    speed.plot(best.time, np.sqrt(s["vx"] ** 2 + s["vy"] ** 2 + s["vz"] ** 2), label="optimal")
+    speed.plot(b["time_s"], np.sqrt(b["vx_m_s"] ** 2 + b["vy_m_s"] ** 2 + b["vz_m_s"] ** 2), lw=0.8, label="constant speed")
+    speed.set(xlabel="t [s]", ylabel="speed [m/s]")
+    power.plot(f["time_s"], f["power_w"], lw=0.5, color="0.6", label="bus, flown")
+    power.step(best.time, best.bus_power, where="post", label="bus, optimal")
+    power.step(best.time, best.inputs["generator_power"], where="post", label="generator")
+    power.set(xlabel="t [s]", ylabel="power [W]")
+    energy.plot(best.time, s["fuel"] * 1e3, label="fuel [g]")
+    soc = energy.twinx()
+    soc.plot(best.time, s["soc"], color="C3", label="SoC")
+    energy.set(xlabel="t [s]", ylabel="fuel [g]")
+    soc.set_ylabel("SoC")
+    for ax in (path, speed, power, energy):
+        ax.legend(fontsize=8)
+    return fig
+
+
+def _note(plan: sg.Mission, best: tr.Trajectory, m: dict) -> str:
+    status = "converged" if best.success else f"did NOT converge ({best.status}; worst constraint {best.worst_violation})"
+    return (
+        f"Mission {plan.name!r}: {plan.description}. The point-mass OCP {status} in {m['solve_time_s']:.2f} s "
+        f"({m['iterations']} iterations): {m['duration_s']:.0f} s, {m['fuel_g']:.1f} g fuel, {m['energy_wh']:.1f} Wh at "
+        f"the bus, final SoC {m['soc_final']:.3f} ({m['battery_energy_used_wh']:.1f} Wh from the battery; the "
+        "constant-speed baseline is load-following, its SoC unchanged, and ignores the generator's continuous "
+        "rating). Flown by the 6-DOF model with the sec. 5.5 cascade "
+        f"(load-following fuel), the trajectory is tracked within {m['tracking_error_max_m']:.2f} m and burns "
+        f"{m['flown_fuel_g']:.1f} g; the same waypoints at the mission's constant speeds burn {m['baseline_fuel_g']:.1f} g "
+        f"in {m['baseline_duration_s']:.0f} s: a saving of {m['fuel_saving_vs_constant_speed_pct']:.1f} %. The saving "
+        "comes from the trajectory (speeds and durations): with the engine's linear Willans line a charge-sustaining "
+        "power split cannot save fuel beyond the battery's losses. Minimum-energy cruise on a long leg with the power "
+        f"limits relaxed: {m['cruise_speed_m_s']:.2f} m/s against the power model's best-range speed "
+        f"{m['best_range_speed_m_s']:.2f} m/s ({m['cruise_speed_error_pct']:.2f} %). The power model has no "
+        "translational lift (thrust-only rotor power, as in the 6-DOF model), so its best-range speed is high."
+    )
+
+
+class StepOptions(pydantic.BaseModel):
+    """Options of ``flight_step_responses``."""
+
+    model_config = pydantic.ConfigDict(extra="forbid")
+
+    rotor_counts: list[Literal[4, 6, 8]] = [4, 6, 8]
+    step_m: float = pydantic.Field(1.0, gt=0)
+    t_end_s: float = pydantic.Field(10.0, gt=1)
+    step_s: float = pydantic.Field(0.005, gt=0, le=0.01)
+    filter_lag_s: float = pydantic.Field(0.005, gt=0, description="rate-derivative filter lag")
+
+
+@register("flight_step_responses", options=StepOptions, hardware={k: HARDWARE[k] for k in ("airframe", "propulsor", "engine")})
+def flight_step_responses(study: Study, ctx: RunContext) -> StudyResult:
+    """Rate, attitude and speed loops (linear designs) and 6-DOF position steps for quad X, hexa and octo."""
+    opt: StepOptions = study.options
+    rows, curves = [], {}
+    for n in opt.rotor_counts:
+        v = vehicle(study, n, 0.75)
+        cascade = fc.design_cascade(v.airframe, v.rotor_lag, opt.filter_lag_s)
+        plant = fl.closed_loop_plant(v, cascade)
+        steps = int(opt.t_end_s / opt.step_s)
+        t = np.arange(steps + 1) * opt.step_s
+        for axis in ("x", "z"):
+            ref = np.zeros((10, steps))
+            ref[fc.REFERENCE.index(axis)] = opt.step_m if axis == "x" else -opt.step_m
+            states, _ = fl.Flight(plant, opt.step_s)(fl.hover_state(plant, v), ref, np.zeros((3, steps)))
+            y = states[plant.index("states", axis)] / ref[fc.REFERENCE.index(axis), 0]
+            curves[n, axis] = (t, y)
+            rows.append(_row(n, f"position {axis}", t, y))
+        for name, design, zero in (("roll rate", cascade.rate[0], cascade.rate[0].feedforward_time),
+                                   ("roll", cascade.attitude[0], cascade.attitude[0].feedforward_time),
+                                   ("north speed", cascade.speed[0], cascade.speed[0].integral_time),
+                                   ("down speed", cascade.speed[1], cascade.speed[1].integral_time)):
+            tl = np.linspace(0.0, 12 * design.equivalent_time, 2000)
+            y = step_response([1.0, zero], design.characteristic, tl)  # I+P(D): zero 1 + T_FF s; PI: 1 + T_I s
+            curves[n, name] = (tl, y)
+            rows.append({**_row(n, name, tl, y), "t_e_s": design.equivalent_time, "gain": design.gain})
+    table = pd.DataFrame(rows)
+    metrics = {f"{r.loop.replace(' ', '_')}_{k}_n{r.rotors}": float(getattr(r, k)) for r in table.itertuples()
+               for k in ("overshoot_pct", "settling_time_s") if math.isfinite(getattr(r, k))}
+    return StudyResult(metrics=metrics, tables={"steps": table}, figures={"steps": _step_figure(curves, opt)})
+
+
+def _row(n: int, loop: str, t: np.ndarray, y: np.ndarray) -> dict:
+    m = step_metrics(t, y)
+    return {"rotors": n, "loop": loop, "overshoot_pct": m.overshoot_pct, "settling_time_s": m.settling_time}
+
+
+def _step_figure(curves: dict, opt: StepOptions) -> Figure:
+    fig = Figure(figsize=(12, 6), layout="constrained")
+    axes = fig.subplots(2, 3).ravel()
+    for ax, loop in zip(axes, ("roll rate", "roll", "north speed", "down speed", "x", "z")):
+        for n in opt.rotor_counts:
+            t, y = curves[n, loop]
+            ax.plot(t, y, label=f"{n} rotors")
+        ax.axhline(1.0, color="0.6", lw=0.8, ls="--")
+        ax.set(title=loop if len(loop) > 1 else f"position {loop} (6-DOF)", xlabel="t [s]")
+        ax.legend(fontsize=8)
+    return fig
