@@ -98,7 +98,7 @@ def _tables(best: tr.Trajectory, flown: sg.FlownMission) -> dict[str, pd.DataFra
                                "bus_power_w": best.bus_power, "generator_power_w": best.inputs["generator_power"],
                                "battery_power_w": best.bus_power - best.inputs["generator_power"],
                                "fuel_g": s["fuel"] * 1e3, "soc": s["soc"]})
-    every = max(1, int(round(0.1 / (flown.series["time_s"][1] - flown.series["time_s"][0]))))
+    every = max(1, int(0.1 / (flown.series["time_s"][1] - flown.series["time_s"][0]) + 0.5))
     rotors = [k for k in flown.series if k.startswith("rotor_")]
     profile = pd.DataFrame({k: flown.series[k][::every] for k in ("time_s", "x_m", "y_m", "z_m", "power_w", *rotors)})
     return {"trajectory": trajectory, "load_power": profile}
