@@ -12,15 +12,14 @@ Run: ``python -m benchmarks.simulation``. Each row names the integrator settings
 
 from __future__ import annotations
 
-
 from benchmarks.machine import describe, table
 from hybriddesign import presets
 from hybriddesign.control import damping_optimum as do
+from hybriddesign.control import loops
 from hybriddesign.control.pid import PIDGains, pid_law
 from hybriddesign.powertrain import topologies as T
 from hybriddesign.sim import metrics, profiles
 from hybriddesign.control.laws import TracedLaw, pid_controller
-from hybriddesign.studies.kinds import passive
 from hybriddesign.sim.simulate import simulate
 
 NO_LOAD = {"load_current": 0.0, "load_conductance": 0.0}
@@ -37,11 +36,10 @@ def bus_pid_gains(p, point, bus, period):
 
     The damping-optimum PI on the integrator with all lags summed (eq. 5.30-5.32):
     the closed-form PID of eq. 5.11-5.13 limit-cycles with this hardware (see
-    :mod:`hybriddesign.studies.kinds.passive`).
+    :mod:`hybriddesign.control.loops`).
     """
-    process = passive.bus_process({**p, "bus": bus}, point, lags=(period,))
-    design = passive.design_controller(process, "pi_summed", do.OPTIMAL)
-    return PIDGains.from_design(design, u_min=0.0, u_max=1.0)
+    process = loops.bus_process({**p, "bus": bus}, point, lags=(period,))
+    return loops.bus_gains(loops.bus_voltage_design(process, "pi_summed", do.OPTIMAL), period)
 
 
 MISSION = {  # time_s, bus power_w: take-off, climb, cruise, hover with a payload drop, descent, landing
@@ -84,7 +82,7 @@ def semi_active_case(period: float = 1e-3, **integrator):
 
 def load_sharing(conv, bus_dc, period, v_ref, offset):
     """Centralised load-sharing PI (eq. 5.17-5.21) writing one reference to all four converters."""
-    design = do.load_sharing_pi(do.LoadSharingProcess(
+    design = loops.load_sharing_pi(loops.LoadSharingProcess(
         converter_lag=conv.time_constant, diode_resistance=bus_dc.diode_resistance,
         capacitance=bus_dc.total_capacitance, converters=4, sensor_lag=period))
     gains = PIDGains.from_design(design, u_min=-5.0, u_max=5.0)
@@ -95,7 +93,7 @@ def load_sharing(conv, bus_dc, period, v_ref, offset):
         return [offset + u] * 4, list(nxt)
 
     return TracedLaw("load_sharing", period, ("bus_voltage",), writes, 3, update,
-                      lambda signals: [0.0, 0.0, v_ref - signals[0]])
+                     lambda signals: [0.0, 0.0, v_ref - signals[0]])
 
 
 PASSIVE = [  # integrator settings, the first is the reference the others are compared with

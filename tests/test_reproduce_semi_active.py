@@ -9,16 +9,13 @@ diode/limit, the battery-diode onset, power balance of the new bus-side topology
 
 from __future__ import annotations
 
-import math
+import dataclasses
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from hybriddesign import presets
-from hybriddesign.control import damping_optimum as do
-from hybriddesign.models import battery as bat
-from hybriddesign.powertrain import topologies as T
+from hybriddesign.control import loops
+from hybriddesign.sim.simulate import Event
 from hybriddesign.studies import config
 from hybriddesign.studies.kinds import semi_active as sa
 from hybriddesign.studies.registry import RunContext
@@ -87,7 +84,7 @@ def test_buck_cascade_gains_are_the_damping_optimum_design(buck):
     and the voltage loop's T_e is the current loop's plus the voltage-side lags over D2 D3."""
     study, result = buck
     conv, rig = study.hardware["converter"], study.hardware["rig"]
-    design = sa.buck_cascade_design(conv, rig, (0.5, 0.5))
+    design = loops.buck_cascade_design(conv, rig, (0.5, 0.5))
     m = result.metrics
     assert m["current_loop_gain_per_a"] == pytest.approx(design.current.gain, rel=1e-12)
     assert m["voltage_loop_gain_a_per_v"] == pytest.approx(design.voltage.gain, rel=1e-12)
@@ -106,7 +103,7 @@ def test_buck_cascade_fit_of_the_lags_to_the_thesis_dip(buck):
     assert m["fit_voltage_dip_v"] == pytest.approx(0.9, rel=2e-3)
     assert m["fit_lag_scale"] == pytest.approx(1.70, rel=0.01)
     assert m["recovery_s"] < m["fit_recovery_s"] < 2.5e-3
-    rig = sa.scaled_lags(study.hardware["rig"], 2.0)
+    rig = study.hardware["rig"].scaled_lags(2.0)
     assert rig.sample_time == pytest.approx(2 * study.hardware["rig"].sample_time)
     assert rig.input_voltage == study.hardware["rig"].input_voltage
 
@@ -197,77 +194,44 @@ def test_large_signal_steady_state_error_near_the_thesis(sharing):
 def test_sensitivity_table_has_every_assumption_at_both_factors(buck, sharing):
     for (_, result), assumed in ((buck, sa.BUCK_ASSUMED), (sharing, sa.SHARING_ASSUMED)):
         table = result.tables["sensitivity"]
-        assert sorted(table["parameter"].unique()) == sorted(label for _, _, label in assumed)
+        assert sorted(table["parameter"].unique()) == sorted(p.label for p in assumed)
         assert sorted(table["factor"].unique()) == [0.5, 2.0]
         assert table.drop(columns=["parameter", "unit"]).notna().all().all()
 
 
-# -- pieces -------------------------------------------------------------------------------
+# -- event policy -------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def bus_side():
-    conv, bus = presets.load("dcdc", "ap-d5830a"), presets.load("bus", "thesis-semiactive-24v")
-    battery = presets.load("battery", "tattu-6s-10000-25c")
-    return conv, bus, battery, T.semi_active_bus(conv, battery, bus, n_converters=3)
+def _stopping(monkeypatch, when):
+    """``sa.simulate`` whose runs for which ``when(profile)`` holds end in an event at 1 ms."""
+    real = sa.simulate
+
+    def simulate(plant, x0, controllers, profile, *args, **kwargs):
+        result = real(plant, x0, controllers, profile, *args, **kwargs)
+        if when(profile):
+            result.events.append(Event(1e-3, "non_finite", "inductor_current is NaN"))
+        return result
+
+    monkeypatch.setattr(sa, "simulate", simulate)
 
 
-@pytest.mark.parametrize("current", [0.05, 0.5, 5.0, 24.0])
-def test_converter_reference_inverts_the_diode_and_limit(bus_side, current):
-    """The reference the study starts from gives exactly the wanted current into 24 V."""
-    conv, bus, battery, topo = bus_side
-    ref = sa.converter_reference(conv, bus, 24.0, current)
-    point = topo.steady_state({f"converter_ref_{k}": ref for k in range(1, 4)},
-                              {"load_current": 3 * current, "load_conductance": 0.0}, soc=0.5,
-                              guess={**{f"v_converter_{k}": ref for k in range(1, 4)}, "v_dc": 24.0})
-    assert point.outputs["bus_voltage"] == pytest.approx(24.0, abs=1e-9)
-    assert point.outputs["converter_current_1"] == pytest.approx(current, rel=1e-9)
+def test_a_buck_run_that_ends_in_an_event_is_recorded_not_raised(monkeypatch):
+    """Event policy (studies.common): the figures give way to the event, the fit reports it."""
+    _stopping(monkeypatch, lambda profile: True)
+    study = config.load(STUDIES / "reproduce_buck_cascade.toml").study
+    study = dataclasses.replace(study, options=study.options.model_copy(update={"sensitivity_factors": []}))
+    result = sa.reproduce_buck_cascade(study, RunContext())
+    m = result.metrics
+    assert m["event"] == "non_finite at 0.001 s: inductor_current is NaN" and m["event_time_s"] == 1e-3
+    assert "voltage_dip_v" not in m and "voltage_dip_pct" not in m and "fit_lag_scale" not in m
+    assert "gave no voltage_dip_v" in result.tables["fit"].error[0]
+    assert result.notes[0].startswith("The run stopped")
 
 
-def test_onset_soc_puts_the_battery_diode_threshold_at_the_given_voltage(bus_side):
-    conv, bus, battery, _ = bus_side
-    soc = sa.onset_soc(battery, bus, 23.3)
-    assert float(bat.ocv(battery, soc)) - bus.diode_forward_voltage == pytest.approx(23.3, abs=1e-9)
-    with pytest.raises(ValueError, match="battery_onset_v = 30"):
-        sa.onset_soc(battery, bus, 30.0)
-
-
-def test_semi_active_bus_power_balance_and_source(bus_side):
-    """The stiff source's power closes the balance at a transient state (round-off)."""
-    conv, bus, battery, topo = bus_side
-    states = {"v_converter_1": 24.6, "v_converter_2": 24.9, "v_converter_3": 23.0, "v_dc": 23.9, "soc": 0.7,
-              "v1": 0.02}
-    inputs = {"converter_ref_1": 25.0, "converter_ref_2": 24.0, "converter_ref_3": 24.5}
-    load = {"load_current": 30.0, "load_conductance": 0.1}
-    residual, scale = topo.balance(states, inputs, load)
-    assert abs(residual) < 1e-9 * scale
-    assert "input_source" in topo.sources
-    flows = topo.flow_values(states, inputs, load)
-    p = topo.plant
-    args = (p.pack("states", states), p.pack("inputs", inputs), p.p0, p.pack("disturbances", load))
-    y = dict(zip(p.outputs, np.asarray(p.output(*args)).ravel()))
-    assert flows["input_source"] == pytest.approx(48.0 * y["converter_input_current"], rel=1e-12)
-
-
-def test_sensor_lag_wrapper_is_a_first_order_lag(bus_side):
-    """``with_sensor_lags`` adds ``dy_m/dt = (y - y_m) / T`` and leaves the plant's rows alone."""
-    _, _, _, topo = bus_side
-    plant = sa.with_sensor_lags(topo.plant, {"bus_voltage": 1e-3})
-    assert plant.states[-1] == "bus_voltage_measured" and plant.outputs[-1] == "bus_voltage_measured"
-    x = np.r_[24.5, 24.4, 24.3, 23.9, 0.7, 0.0, 23.0]
-    u, d = np.full(3, 24.4), np.array([10.0, 0.0, 0.0])
-    f, f0 = np.asarray(plant.rhs(x, u, plant.p0, d)).ravel(), np.asarray(topo.plant.rhs(x[:-1], u, topo.plant.p0, d)).ravel()
-    np.testing.assert_allclose(f[:-1], f0, rtol=1e-15)
-    assert f[-1] == pytest.approx((23.9 - 23.0) / 1e-3)
-
-
-def test_load_sharing_design_uses_the_whole_branch_resistance():
-    conv, bus = presets.load("dcdc", "ap-d5830a"), presets.load("bus", "thesis-semiactive-24v")
-    rig = presets.load("load_sharing", "thesis-fig-5-10")
-    design = sa.load_sharing_design(conv, bus, rig, 4, (0.5, 0.5))
-    t_sigma = rig.sensor_lag + rig.sample_time / 2 + (conv.output_resistance + bus.diode_resistance) * \
-        bus.total_capacitance / 4
-    t_eu = conv.time_constant
-    assert design.equivalent_time == pytest.approx(t_eu * t_sigma / ((t_eu + t_sigma) * 0.25), rel=1e-12)  # eq. 5.19
-    assert design.gain == pytest.approx((t_eu + t_sigma) / (0.5 * design.equivalent_time) - 1, rel=1e-12)  # eq. 5.20
-    assert isinstance(design, do.Design) and math.isfinite(design.integral_time)
+def test_a_load_sharing_step_that_ends_in_an_event_keeps_the_other_steps_figures(monkeypatch):
+    _stopping(monkeypatch, lambda profile: profile["load_current"](1.0) > 100.0)  # the large step only
+    study = config.load(STUDIES / "reproduce_load_sharing.toml").study
+    options = study.options.model_copy(update={"sensitivity_factors": [], "fit_to_thesis": False})
+    m = sa.reproduce_load_sharing(dataclasses.replace(study, options=options), RunContext()).metrics
+    assert m["large_event"].startswith("non_finite at 0.001 s") and "large_steady_state_error_v" not in m
+    assert "large_steady_state_error_pct" not in m and m["small_voltage_dip_v"] > 0
