@@ -3,10 +3,10 @@
 Loops, innermost first (each designed on the closed loop below it as a lag, eq. 5.16):
 
 - body rate (roll, pitch, yaw): I+PD with reference feed-forward on ``1 / (J s)``,
-  the rotor-speed lag ``T_m`` and the rate-filter lag (:func:`~.damping_optimum.rate_loop`,
+  the rotor-speed lag ``T_m`` and the rate-filter lag (:func:`~.loops.rate_loop`,
   eq. 5.22-5.28); output a torque, N m;
 - attitude (ZYX Euler angles): I+P with feed-forward on the rate loop
-  (:func:`~.damping_optimum.attitude_loop`, eq. 5.29-5.33); output a body-rate reference;
+  (:func:`~.loops.attitude_loop`, eq. 5.29-5.33); output a body-rate reference;
 - speed (north, east, down): PI on ``1/s`` and the lag of the loop below (the attitude
   loop for the horizontal axes, the rotor lag for the vertical one), by eq. 5.30-5.32, with
   the reference's acceleration as feed-forward; output an acceleration, turned into tilt
@@ -30,9 +30,10 @@ from typing import Any
 import numpy as np
 
 from hybriddesign.control import damping_optimum as do
+from hybriddesign.control import loops
 from hybriddesign.models import airframe as af
 from hybriddesign.models import ops
-from hybriddesign.models.propulsor import GRAVITY
+from hybriddesign.models.constants import GRAVITY
 
 #: controller states: speed integrals (3), attitude integrals (3), rate integrals (3), rate filters (3)
 CONTROLLER_STATES = tuple(f"{group}_{axis}" for group, axes in
@@ -70,9 +71,9 @@ def design_cascade(
     if not (rotor_lag > 0 and filter_lag > 0):
         raise ValueError(f"design_cascade: rotor_lag = {rotor_lag!r} s, filter_lag = {filter_lag!r} s; expected > 0")
     inertia = (airframe.inertia_xx, airframe.inertia_yy, airframe.inertia_zz)
-    rate = tuple(do.rate_loop(do.RateProcess(gain=1.0 / j, torque_lag=rotor_lag, filter_lags=(filter_lag,)), ratios)
+    rate = tuple(loops.rate_loop(loops.RateProcess(gain=1.0 / j, torque_lag=rotor_lag, filter_lags=(filter_lag,)), ratios)
                  for j in inertia)
-    attitude = tuple(do.attitude_loop(r, ratios=ratios[:2]) for r in rate)
+    attitude = tuple(loops.attitude_loop(r, ratios=ratios[:2]) for r in rate)
     speed = (_speed_loop(attitude[0].equivalent_time, ratios[:2]), _speed_loop(rotor_lag + filter_lag, ratios[:2]))
     return FlightCascade(rate, attitude, speed, ratios[0] / speed[0].equivalent_time,
                          ratios[0] / speed[1].equivalent_time, filter_lag, max_tilt)

@@ -32,7 +32,7 @@ from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
 from hybriddesign.models import airframe as af
 from hybriddesign.models import battery as bt
-from hybriddesign.models.propulsor import GRAVITY
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.optim.problem import Problem
 from hybriddesign.powertrain import discretise
 from hybriddesign.powertrain.plant import Exposed, Plant, assemble
