@@ -17,13 +17,13 @@ from hybriddesign.cli import main
 from hybriddesign.models import airframe, params  # noqa: F401  (airframe registers its kind)
 from hybriddesign.models.params import ImplausibleValue, Params, from_si, implausible_values, plausible_ranges, to_si
 from hybriddesign.sizing.headline import HeadlineDesign, evaluate_design
-from hybriddesign.studies import config as cfg
+from hybriddesign.studies import config as cfg, registry
 from hybriddesign.studies.runner import run_study
 
 from conftest import REPO_ROOT
 from test_config import KIND, base, widget  # noqa: F401  (widget is a fixture)
 
-cfg.kinds()  # registers every component kind
+registry.kinds()  # imports every study kind, and with them every component kind
 CLASSES = {**{k: c for k, c in Params.registry.items() if c.__module__.startswith("hybriddesign.")},  # not tests' kinds
            "design": HeadlineDesign}
 FIELDS = [(owner, name, f) for owner, cls in sorted(CLASSES.items())
