@@ -1,0 +1,76 @@
+"""Energy-management MPC: the coarse prediction model, the NMPC plan, its fallback and its closed loop."""
+
+import numpy as np
+import pytest
+
+from hybriddesign import presets
+from hybriddesign.control.mpc.model import CoarseModel
+from hybriddesign.control.mpc.nmpc import NonlinearMPC
+from hybriddesign.control.mpc.objective import Objective
+from hybriddesign.powertrain import topologies as T
+from hybriddesign.sim.simulate import simulate
+
+
+@pytest.fixture(scope="module")
+def setup():
+    L = presets.load
+    topo = T.passive(L("engine", "zenoah-g320rc"), L("generator", "maytech-mto6374-170"),
+                     L("rectifier", "three-phase-schottky-bridge"), L("battery", "lipo-12s-10000-25c"),
+                     L("bus", "thesis-passive-48v"))
+    point = topo.steady_state({"throttle_cmd": 0.5}, {"load_power": 1500.0}, soc=0.6)
+    return topo, point, CoarseModel.build(topo.plant, 2.0)
+
+
+def pulsed(t):
+    return np.where(np.asarray(t) % 60.0 < 20.0, 2400.0, 1200.0)
+
+
+def test_coarse_step_holds_the_steady_state_and_drains_soc_at_the_battery_current(setup):
+    topo, point, model = setup
+    x0 = topo.plant.pack("states", point.states)
+    x, y = model.rollout(x0, np.full(3, point.inputs["throttle_cmd"]), np.full(3, 1500.0))
+    fast = [topo.plant.index("states", n) for n in ("speed", "generator_current", "v_bus")]
+    np.testing.assert_allclose(x[fast, -1], x0[fast], rtol=1e-3)
+    capacity = presets.load("battery", "lipo-12s-10000-25c").capacity
+    drop = x0[topo.plant.index("states", "soc")] - x[topo.plant.index("states", "soc"), -1]
+    assert drop == pytest.approx(3 * 2.0 * point.outputs["battery_current"] / capacity, rel=1e-2)
+
+
+def test_bad_arguments_are_named(setup):
+    topo, _, model = setup
+    with pytest.raises(ValueError, match="prediction step h"):
+        CoarseModel.build(topo.plant, 0.0)
+    with pytest.raises(ValueError, match="horizon"):
+        NonlinearMPC(model, Objective(soc_value=0.5), 0, pulsed, 0.5)
+    with pytest.raises(ValueError, match="bus_min"):
+        Objective(soc_value=0.5, bus_min=60.0)
+
+
+def test_nmpc_plan_spends_fuel_when_soc_is_dear_and_battery_when_it_is_cheap(setup):
+    """With SoC worth more than the fuel that replaces it the plan runs the engine harder."""
+    _, point, model = setup
+    throttles = {}
+    for value in (0.5, 0.05):
+        mpc = NonlinearMPC(model, Objective(soc_value=value), 8, pulsed, 0.5)
+        u, diag = mpc(0.0, point.states)
+        assert diag["success"] and diag["fallback"] == 0, diag["status"]
+        throttles[value] = u[0]
+    assert throttles[0.5] > throttles[0.05] + 0.1
+
+
+def test_solver_failure_falls_back_and_is_reported(setup):
+    _, point, model = setup
+    mpc = NonlinearMPC(model, Objective(soc_value=0.5), 8, pulsed, 0.42, options={"ipopt.max_iter": 1})
+    u, diag = mpc(0.0, point.states)
+    assert u == [0.42] and diag["fallback"] == 1 and diag["status"] == "Maximum_Iterations_Exceeded"
+
+
+def test_nmpc_drives_the_full_plant_as_a_host_law(setup):
+    topo, point, model = setup
+    mpc = NonlinearMPC(model, Objective(soc_value=0.5), 5, pulsed, 0.5)
+    result = simulate(topo.plant, point.states, [mpc.law()], {"load_power": pulsed}, 6.0, step=1e-2,
+                      method="backward_euler", newton_iterations=4, u0=point.inputs)
+    assert result.completed, result.events
+    calls = result.diagnostics["energy_nmpc"]
+    assert len(calls) == 4 and (calls["fallback"] == 0).all()
+    assert 40.0 < result.frame["bus_voltage"].min() and result.frame["bus_voltage"].max() < 52.0
