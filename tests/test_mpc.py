@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from hybriddesign import presets
+from hybriddesign.control.mpc.ltv import LinearMPC, solve_cvxpy
 from hybriddesign.control.mpc.model import CoarseModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
 from hybriddesign.control.mpc.objective import Objective
@@ -74,3 +75,42 @@ def test_nmpc_drives_the_full_plant_as_a_host_law(setup):
     calls = result.diagnostics["energy_nmpc"]
     assert len(calls) == 4 and (calls["fallback"] == 0).all()
     assert 40.0 < result.frame["bus_voltage"].min() and result.frame["bus_voltage"].max() < 52.0
+
+
+def test_ltv_qp_equals_its_cvxpy_statement(setup):
+    _, point, model = setup
+    mpc = LinearMPC(model, Objective(soc_value=0.5), 8, pulsed, 0.5)
+    x0 = model.plant.pack("states", point.states)
+    mpc(0.0, point.states)
+    qp = mpc.qp(x0, pulsed(2.0 * np.arange(8)), 0.5)
+    z_osqp, diag = mpc.solve(qp)
+    z_cvxpy = solve_cvxpy(qp)
+    assert diag["success"]
+    np.testing.assert_allclose(z_osqp, z_cvxpy, atol=1e-5)
+    objective = lambda z: 0.5 * z @ (qp.P + qp.P.T - np.diag(qp.P.diagonal())) @ z + qp.q @ z  # noqa: E731
+    assert objective(z_osqp) == pytest.approx(objective(z_cvxpy), rel=1e-6, abs=1e-6)
+
+
+def test_ltv_iterations_reach_the_nmpc_move_and_predict_the_nonlinear_rollout(setup):
+    _, point, model = setup
+    objective = Objective(soc_value=0.5)
+    u_nl, _ = NonlinearMPC(model, objective, 8, pulsed, 0.5)(0.0, point.states)
+    ltv = LinearMPC(model, objective, 8, pulsed, 0.5)
+    for _ in range(8):  # real-time iterations at a frozen state converge to the NLP's plan
+        u_qp, diag = ltv(0.0, point.states)
+        assert diag["fallback"] == 0
+    assert u_qp[0] == pytest.approx(u_nl[0], abs=0.02)
+    x0 = model.plant.pack("states", point.states)
+    x, _ = model.rollout(x0, np.r_[u_qp, ltv.u_plan[:-1]], pulsed(2.0 * np.arange(8)))
+    soc = model.plant.index("states", "soc")
+    np.testing.assert_allclose(ltv.x_plan[soc, 1:-1], x[soc, 2:], atol=1e-4)
+
+
+def test_ltv_drives_the_full_plant_as_a_host_law(setup):
+    topo, point, model = setup
+    mpc = LinearMPC(model, Objective(soc_value=0.5), 5, pulsed, 0.5)
+    result = simulate(topo.plant, point.states, [mpc.law()], {"load_power": pulsed}, 6.0, step=1e-2,
+                      method="backward_euler", newton_iterations=4, u0=point.inputs)
+    assert result.completed, result.events
+    assert (result.diagnostics["energy_ltv"]["fallback"] == 0).all()
+    assert result.frame["bus_voltage"].max() < 52.0

@@ -67,3 +67,25 @@ class CoarseModel:
             xs.append(x)
             ys.append(np.asarray(self.plant.output(x, [u], p, d[:, k]), dtype=float).ravel())
         return np.array(xs).T, np.array(ys).T
+
+
+def linearised_step(model: CoarseModel) -> ca.Function:
+    """``(x, u, d, x_next) -> (F, A, B, y, C, D)``: the implicit step linearised at a guess of its end.
+
+    ``F = x_next - R_Z^-1 R`` is one Newton correction of the guess (the step's end to
+    first order), ``A = -R_Z^-1 R_x`` and ``B = -R_Z^-1 R_u`` its sensitivities
+    (implicit function theorem on ``R(Z, x, u) = 0``), ``y, C, D`` the outputs at the end
+    and their Jacobians in the state and the throttle. Mapped over a horizon by the LTV-MPC.
+    """
+    plant = model.plant
+    nx, nd = len(plant.states), len(plant.disturbances)
+    x, z = ca.SX.sym("x", nx), ca.SX.sym("z", nx)
+    u, d = ca.SX.sym("u", 1), ca.SX.sym("d", nd)
+    r = model.residual(z, x, u, plant.p0, d)
+    rz = ca.jacobian(r, z)
+    correction = ca.solve(rz, ca.horzcat(r, ca.jacobian(r, x), ca.jacobian(r, u)))
+    y = plant.output(z, u, plant.p0, d)
+    return ca.Function("linearised_step", [x, u, d, z],
+                       [z - correction[:, 0], -correction[:, 1:nx + 1], -correction[:, nx + 1:],
+                        y, ca.jacobian(y, z), ca.jacobian(y, u)],
+                       ["x", "u", "d", "x_next"], ["F", "A", "B", "y", "C", "D"])
