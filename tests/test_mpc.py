@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from hybriddesign import presets
+from hybriddesign.control.rules import PowerFollower, Schedule
 from hybriddesign.control.mpc.ltv import LinearMPC, solve_cvxpy
 from hybriddesign.control.mpc.model import CoarseModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
@@ -114,3 +115,16 @@ def test_ltv_drives_the_full_plant_as_a_host_law(setup):
     assert result.completed, result.events
     assert (result.diagnostics["energy_ltv"]["fallback"] == 0).all()
     assert result.frame["bus_voltage"].max() < 52.0
+
+
+def test_power_follower_holds_the_scheduled_battery_share(setup):
+    topo, point, _ = setup
+    schedule = Schedule(soc_low=0.3, soc_high=0.8, max_share=0.5)
+    rule = PowerFollower(schedule, 0.1, point.inputs["throttle_cmd"])
+    result = simulate(topo.plant, point.states, [rule.law()], {"load_power": 1500.0}, 20.0, step=1e-2,
+                      method="backward_euler", newton_iterations=4, u0=point.inputs)
+    assert result.completed, result.events
+    end = result.frame.iloc[-1]
+    assert end["battery_current"] == pytest.approx(schedule.share(end["soc"]) * end["load_current_output"], rel=0.02)
+    with pytest.raises(ValueError, match="soc_low"):
+        Schedule(soc_low=0.9, soc_high=0.8)
