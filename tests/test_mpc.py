@@ -1,10 +1,14 @@
 """Energy-management MPC: the coarse prediction model, the NMPC plan, its fallback and its closed loop."""
 
+import itertools
+
 import numpy as np
 import pytest
 
 from hybriddesign import presets
 from hybriddesign.control.rules import PowerFollower, Schedule
+from hybriddesign.control.mpc import dp
+from hybriddesign.models import battery as bat
 from hybriddesign.control.mpc.ltv import LinearMPC, solve_cvxpy
 from hybriddesign.control.mpc.model import CoarseModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
@@ -128,3 +132,50 @@ def test_power_follower_holds_the_scheduled_battery_share(setup):
     assert end["battery_current"] == pytest.approx(schedule.share(end["soc"]) * end["load_current_output"], rel=0.02)
     with pytest.raises(ValueError, match="soc_low"):
         Schedule(soc_low=0.9, soc_high=0.8)
+
+
+def synthetic_table():
+    """Battery current grows with the choice; fuel falls with it, convexly (a quasi-static split)."""
+    choice, load, soc = np.array([0.0, 0.5, 1.0]), np.array([1000.0, 2000.0]), np.array([0.0, 1.0])
+    current = 20.0 * choice[:, None, None] * load[None, :, None] / 1000.0 + 0 * soc
+    fuel = 1e-4 * (load[None, :, None] / 1000.0) * (1.0 - 0.6 * choice[:, None, None] + 0.2 * choice[:, None, None] ** 2) + 0 * soc
+    ones = np.ones_like(current)
+    return dp.QuasiStatic(choice, load, soc, {"battery_current": current, "fuel_mass_flow": fuel,
+                                             "bus_voltage": 46.0 * ones, "throttle_cmd": 0.5 * ones})
+
+
+def test_dp_equals_brute_force_within_its_grid_error():
+    table, h, capacity = synthetic_table(), 10.0, 3600.0
+    load = np.array([1000.0, 2000.0, 1500.0, 2000.0, 1000.0])
+    objective = Objective(soc_value=2e-3, soc_min=0.3, slack_weight=1.0)
+    result, error = dp.grid_error(table, load, h, capacity, objective, 0.6, np.linspace(0.0, 1.0, 201))
+    best = np.inf
+    for plan in itertools.product(range(3), repeat=len(load)):
+        soc, cost = 0.6, 0.0
+        for k, i in enumerate(plan):
+            c, f, nxt, _ = dp._stage(table, objective, load[k], np.array([soc]), h, capacity)
+            cost, soc = cost + c[i, 0], nxt[i, 0]
+        best = min(best, cost + objective.soc_value * (0.6 - soc))
+    assert error < 1e-6
+    assert result.cost == pytest.approx(best, abs=max(error, 1e-9))
+    assert result.soc[-1] >= 0.3 - 1e-9  # the floor binds at this slack weight
+
+
+def test_dp_reports_a_mission_the_unit_cannot_fly():
+    table = synthetic_table()
+    objective = Objective(soc_value=2e-3, bus_max=45.0, slack_weight=1e-3)
+    bad = dp.QuasiStatic(table.choice, table.load, table.soc,
+                         {**table.values, "throttle_cmd": np.full_like(table.values["throttle_cmd"], 1.5)})
+    with pytest.raises(RuntimeError, match="no feasible choice at step 0"):
+        dp.solve(bad, np.array([1000.0]), 10.0, 3600.0, objective, 0.6, np.linspace(0, 1, 11))
+
+
+def test_quasi_static_table_holds_the_bus_below_the_battery_voltage(setup):
+    topo, _, _ = setup
+    battery = presets.load("battery", "lipo-12s-10000-25c")
+    table = dp.quasi_static_table(topo, battery, np.array([0.5, 1.0]), np.array([1200.0, 1500.0]), np.array([0.6]))
+    ocv = float(bat.ocv(battery, 0.6))
+    np.testing.assert_allclose(table.values["bus_voltage"][:, 0, 0], [ocv - 0.5, ocv - 1.0], atol=1e-6)
+    current = table.values["battery_current"]
+    assert np.all(np.diff(current, axis=0) > 0)  # a deeper drop: more from the battery
+    assert np.all(np.diff(table.values["fuel_mass_flow"], axis=0) < 0)  # and less fuel
