@@ -31,6 +31,12 @@ def pulsed(t):
     return np.where(np.asarray(t) % 60.0 < 20.0, 2400.0, 1200.0)
 
 
+def on_full_plant(topo, point, law, t_end, load=pulsed):
+    """The full plant at 10 ms steps under ``law`` and ``load`` [W] (the pulsed load by default)."""
+    return simulate(topo.plant, point.states, [law], {"load_power": load}, t_end, step=1e-2,
+                    method="backward_euler", newton_iterations=4, u0=point.inputs)
+
+
 def test_coarse_step_holds_the_steady_state_and_drains_soc_at_the_battery_current(setup):
     topo, point, model = setup
     x0 = topo.plant.pack("states", point.states)
@@ -73,9 +79,7 @@ def test_solver_failure_falls_back_and_is_reported(setup):
 
 def test_nmpc_drives_the_full_plant_as_a_host_law(setup):
     topo, point, model = setup
-    mpc = NonlinearMPC(model, Objective(soc_value=0.5), 5, pulsed, 0.5)
-    result = simulate(topo.plant, point.states, [mpc.law()], {"load_power": pulsed}, 6.0, step=1e-2,
-                      method="backward_euler", newton_iterations=4, u0=point.inputs)
+    result = on_full_plant(topo, point, NonlinearMPC(model, Objective(soc_value=0.5), 5, pulsed, 0.5).law(), 6.0)
     assert result.completed, result.events
     calls = result.diagnostics["energy_nmpc"]
     assert len(calls) == 4 and (calls["fallback"] == 0).all()
@@ -113,9 +117,7 @@ def test_ltv_iterations_reach_the_nmpc_move_and_predict_the_nonlinear_rollout(se
 
 def test_ltv_drives_the_full_plant_as_a_host_law(setup):
     topo, point, model = setup
-    mpc = LinearMPC(model, Objective(soc_value=0.5), 5, pulsed, 0.5)
-    result = simulate(topo.plant, point.states, [mpc.law()], {"load_power": pulsed}, 6.0, step=1e-2,
-                      method="backward_euler", newton_iterations=4, u0=point.inputs)
+    result = on_full_plant(topo, point, LinearMPC(model, Objective(soc_value=0.5), 5, pulsed, 0.5).law(), 6.0)
     assert result.completed, result.events
     assert (result.diagnostics["energy_ltv"]["fallback"] == 0).all()
     assert result.frame["bus_voltage"].max() < 52.0
@@ -124,9 +126,8 @@ def test_ltv_drives_the_full_plant_as_a_host_law(setup):
 def test_power_follower_holds_the_scheduled_battery_share(setup):
     topo, point, _ = setup
     schedule = Schedule(soc_low=0.3, soc_high=0.8, max_share=0.5)
-    rule = PowerFollower(schedule, 0.1, point.inputs["throttle_cmd"])
-    result = simulate(topo.plant, point.states, [rule.law()], {"load_power": 1500.0}, 20.0, step=1e-2,
-                      method="backward_euler", newton_iterations=4, u0=point.inputs)
+    result = on_full_plant(topo, point, PowerFollower(schedule, 0.1, point.inputs["throttle_cmd"]).law(), 20.0,
+                           load=1500.0)
     assert result.completed, result.events
     end = result.frame.iloc[-1]
     assert end["battery_current"] == pytest.approx(schedule.share(end["soc"]) * end["load_current_output"], rel=0.02)
