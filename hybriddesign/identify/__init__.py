@@ -1,3 +1,6 @@
-"""Parameter fits: a parameter the thesis omits fitted to a figure it reports (``fitting``); least
-squares on ``Plant(p)`` and test-bench readers arrive with the identification issue. See docs/architecture.md.
+"""Parameter identification: ``fitting.py`` (one parameter to one figure, for the reproduction
+studies), ``least_squares.py`` (nonlinear least squares with exact Jacobians on static maps and
+on single- or multiple-shooting roll-outs of a ``Plant(p)``, with confidence intervals and
+identifiability flags), ``bench.py`` (test-bench readers and component fits) and
+``synthetic.py`` (the shipped synthetic bench data). See docs/architecture.md.
 """
