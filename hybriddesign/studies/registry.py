@@ -38,13 +38,15 @@ class StudyResult:
 
     ``metrics`` is flat: names carry units (``voltage_dip_v``, ``fuel_g``) and values
     are plain numbers, strings or booleans. ``tables`` are DataFrames, ``figures``
-    matplotlib figures, ``notes`` Markdown paragraphs for the report.
+    matplotlib figures, ``notes`` Markdown paragraphs for the report, ``files`` text
+    files by name (a fitted preset TOML, say), written under ``files/``.
     """
 
     metrics: dict[str, Any]
     tables: dict[str, Any] = field(default_factory=dict)
     figures: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    files: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ A run folder holds::
     metrics.json     the flat headline figures (names carry units)
     tables/<name>.csv and .parquet
     figures/<name>.png and .svg
+    files/<name>     text files a study writes (a fitted preset TOML)
     report.md, report.html
 
 Writing is atomic: everything goes to a hidden temporary folder beside the final
@@ -78,6 +79,9 @@ def write_run(out: Path, resolved: Mapping[str, Any], result: StudyResult, manif
         (tmp / "metrics.json").write_text(json.dumps(plain_metrics(result.metrics), indent=2, allow_nan=False) + "\n")
         for name, table in result.tables.items():
             write_table(pd.DataFrame(table), tmp / "tables", safe_name(name))
+        for name, text in result.files.items():
+            (tmp / "files").mkdir(exist_ok=True)
+            (tmp / "files" / safe_name(name)).write_text(text)
         notes = list(result.notes)
         for name, figure in result.figures.items():
             if has_data(figure):
