@@ -119,3 +119,33 @@ def test_exact_and_finite_difference_jacobians_agree():
                                     exposed.symbols, data.frame.voltage.to_numpy())
     fd = least_squares.fit(residual, exposed.names, exposed.values, jacobian="2-point")
     assert fd.values["generator.kv"] == pytest.approx(exact.values["generator.kv"], rel=1e-6)
+
+
+def test_ocv_and_resistance_tables_within_ci_in_90_percent_of_nodes_and_seeds(tmp_path):
+    base = BASES["battery"]
+    ocv = synthetic.table_truth(base, "ocv_points", lambda s: 1 + 0.01 * np.sin(3 * s))
+    res = synthetic.table_truth(base, "resistance_points", lambda s: 1.2 - 0.3 * s)
+    at_truth = synthetic.apply(base, "battery", ocv)
+    hits = []
+    for seed in range(5):
+        rested = bench.soc_table(write(tmp_path, "o.csv", synthetic.discharge(base, ocv, seed)))
+        loaded = bench.soc_table(write(tmp_path, "r.csv", synthetic.discharge(base, {**ocv, **res}, 100 + seed,
+                                                                            current=15.0)))
+        hits += [bench.fit_ocv(rested, base).check().against(ocv)["truth_within_ci"],
+                 bench.fit_resistance(loaded, at_truth).check().against(res)["truth_within_ci"]]
+    assert np.mean(hits) >= 0.9
+
+
+def test_resistance_fit_needs_the_current_column():
+    with pytest.raises(ValueError, match="missing column current_a"):
+        bench.fit_resistance(bench.BenchData(bench.resolve("generator-ramp-synthetic.csv"),
+                                             pd.DataFrame({"soc": [0.1, 0.9], "voltage": [40.0, 48.0]}), (), {}),
+                             BASES["battery"])
+
+
+def test_interp_smooth_with_symbolic_table_values_equals_the_numeric_one():
+    from hybriddesign.models import ops
+    xp, fp, x = [0.0, 0.3, 1.0], np.array([3.5, 3.8, 4.15]), np.linspace(-0.1, 1.1, 7)
+    nodes = ca.SX.sym("fp", 3)
+    symbolic = ca.Function("f", [nodes], [ops.interp_smooth(ca.DM(x), xp, nodes)])
+    assert np.allclose(np.asarray(symbolic(fp)).ravel(), ops.interp_smooth(x, xp, fp), rtol=1e-14, atol=0)

@@ -9,6 +9,8 @@ them as symbols, so the fitted model is the one the other studies simulate.
 - :func:`thrust_stand`: RCbenchmark/Tyto 1580/1585 export or a plain CSV; :func:`fit_propulsor`
   gives K_T (eq. 3.133) and K_Q (eq. 3.135);
 - :func:`fit_back_emf`: the back-EMF constant (KV) from an open-circuit voltage ramp (sec. 4.2.1);
+- :func:`fit_ocv`, :func:`fit_resistance`: the OCV(SoC) table from an intermittent discharge
+  test and the R_ekv(SoC) table from a continuous discharge (eq. 4.5-4.7);
 - :func:`fit_thevenin`: the polarisation branch R_1, C_1 from current steps (eq. 3.87-3.88),
   a trajectory fit through a ``Plant(p)``.
 """
@@ -41,11 +43,11 @@ MIN_POINTS = 5
 TYTO = {"Thrust (N)": ("thrust", 1.0), "Thrust (kgf)": ("thrust", GRAVITY), "Torque (N·m)": ("torque", 1.0),
         "Motor Optical Speed (RPM)": ("speed", RPM), "Motor Electrical Speed (RPM)": ("speed", RPM),
         "Voltage (V)": ("voltage", 1.0), "Current (A)": ("current", 1.0)}
-PLAIN = {"thrust_n": ("thrust", 1.0), "torque_nm": ("torque", 1.0), "speed_rad_s": ("speed", 1.0),
+PLAIN = {"soc": ("soc", 1.0), "thrust_n": ("thrust", 1.0), "torque_nm": ("torque", 1.0), "speed_rad_s": ("speed", 1.0),
          "speed_rpm": ("speed", RPM), "voltage_v": ("voltage", 1.0), "current_a": ("current", 1.0)}
 #: plausible SI ranges of bench channels: a value outside is a unit error (rpm read as rad/s, say)
 RANGES = {"thrust": (-1.0, 2000.0), "torque": (-0.5, 50.0), "speed": (0.0, 3000.0), "voltage": (0.0, 1000.0),
-          "current": (-5.0, 500.0), "time": (0.0, 1e6)}
+          "current": (-5.0, 500.0), "time": (0.0, 1e6), "soc": (0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -190,3 +192,34 @@ def fit_thevenin(data: BenchData, base: BatteryParams, soc0: float, shooting: st
     if shooting == "multiple":
         return lsq.multiple_shooting(plant, traj, segments=segments)
     raise ValueError(f"shooting = {shooting!r}, expected 'single' or 'multiple'")
+
+
+def soc_table(name: str | Path) -> BenchData:
+    """A discharge-test table: ``soc`` (charge counted, 0..1), pack ``voltage_v`` and, if loaded, ``current_a``."""
+    return read(name, PLAIN, ("soc", "voltage"))
+
+
+def _fit_table(base: BatteryParams, field: str, data: BenchData, model) -> lsq.Fit:
+    """Fit the per-cell table ``field`` of ``base`` (one value per ``soc_points`` node) to ``data``."""
+    soc = _excited(data, "soc", f"battery.{field}", spread=0.5)
+    nodes = ca.SX.sym(field, len(base.soc_points))
+    fitted = model(base.replace(**{field: nodes}), ca.DM(soc))
+    names = [f"battery.{field}[{k}]" for k in range(nodes.numel())]
+    return lsq.fit(lsq.static(fitted, ca.vertsplit(nodes), data.frame["voltage"].to_numpy()), names,
+                   getattr(base, field))
+
+
+def fit_ocv(data: BenchData, base: BatteryParams) -> lsq.Fit:
+    """The cell OCV(SoC) table from rested pack voltages of an intermittent discharge (sec. 4.3.2, eq. 4.5)."""
+    return _fit_table(base, "ocv_points", data, battery.ocv)
+
+
+def fit_resistance(data: BenchData, base: BatteryParams) -> lsq.Fit:
+    """The cell R_ekv(SoC) table from a continuous discharge ``v = v_oc(SoC) - R_ekv(SoC) i`` (eq. 4.6-4.7).
+
+    ``base`` carries the OCV table (fit it first with :func:`fit_ocv`).
+    """
+    if "current" not in data.frame:
+        raise ValueError(f"{data.path.name}: missing column current_a (the discharge current) for R_ekv(SoC)")
+    current = ca.DM(data.frame["current"].to_numpy())
+    return _fit_table(base, "resistance_points", data, lambda b, soc: battery.rint_voltage(b, soc, current))

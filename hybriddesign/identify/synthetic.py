@@ -18,16 +18,42 @@ import numpy as np
 import pandas as pd
 
 from hybriddesign.identify import bench
-from hybriddesign.models import generator, propulsor
+from hybriddesign.models import battery, generator, propulsor
 from hybriddesign.models.battery import BatteryParams
 from hybriddesign.models.generator import MachineParams
 from hybriddesign.models.propulsor import PropulsorParams
 from hybriddesign.powertrain import discretise
 
 
-def _apply(params, role: str, truth: Mapping[str, float]):
-    fields = {name.partition(".")[2]: value for name, value in truth.items() if name.startswith(role + ".")}
-    return replace(params, **fields)
+def apply(params, role: str, truth: Mapping[str, float]):
+    """``params`` at the true values; ``"role.table[k]"`` names set element ``k`` of a table field."""
+    fields: dict = {}
+    for name, value in truth.items():
+        if name.startswith(role + "."):
+            field, _, index = name.partition(".")[2].partition("[")
+            if index:
+                fields.setdefault(field, list(getattr(params, field)))[int(index.rstrip("]"))] = value
+            else:
+                fields[field] = value
+    return replace(params, **{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
+
+
+def table_truth(base: BatteryParams, field: str, factor) -> dict[str, float]:
+    """Per-node true values ``"battery.field[k]"``: the base table times ``factor(soc)``."""
+    values = np.asarray(getattr(base, field)) * factor(np.asarray(base.soc_points))
+    return {f"battery.{field}[{k}]": float(v) for k, v in enumerate(values)}
+
+
+def discharge(base: BatteryParams, truth: Mapping[str, float], seed: int = 0, points: int = 60,
+              current: float = 0.0, voltage_sd: float = 0.005) -> str:
+    """Pack voltages at evenly spaced SoC: rested (``current = 0``: an intermittent discharge, eq. 4.5)
+    or under a constant discharge ``current`` (Rint model, eq. 4.6)."""
+    p, rng = apply(base, "battery", truth), np.random.default_rng(seed)
+    soc = np.linspace(1.0, 0.0, points)
+    frame = pd.DataFrame({"soc": soc, "current_a": np.full(points, current),
+                          "voltage_v": battery.rint_voltage(p, soc, current) + rng.normal(0, voltage_sd, points)})
+    test = "intermittent discharge (rested OCV)" if current == 0 else f"continuous {current:g} A discharge"
+    return _csv(f"{test} of the battery model; soc by charge counting", seed, truth, f"voltage sd {voltage_sd} V", frame)
 
 
 def _csv(what: str, seed: int, truth: Mapping[str, float], noise: str, frame: pd.DataFrame) -> str:
@@ -47,7 +73,7 @@ def thrust_stand(base: PropulsorParams, truth: Mapping[str, float], seed: int = 
     carry noise (N, N m), speed none (optical probe); voltage and current are the
     quasi-static drive model's (eq. 3.82), noise-free.
     """
-    p, rng = _apply(base, "propulsor", truth), np.random.default_rng(seed)
+    p, rng = apply(base, "propulsor", truth), np.random.default_rng(seed)
     speed = np.linspace(0.25, 0.9, points) * p.kv * p.rated_voltage * 0.85
     duty = propulsor.steady_duty(p, speed, p.rated_voltage)
     frame = pd.DataFrame({
@@ -64,7 +90,7 @@ def thrust_stand(base: PropulsorParams, truth: Mapping[str, float], seed: int = 
 def voltage_ramp(base: MachineParams, truth: Mapping[str, float], seed: int = 0, points: int = 30,
                  top_rpm: float = 6000.0, voltage_sd: float = 0.1) -> str:
     """An open-circuit speed ramp: line-to-line peak back-EMF ``E = w / KV`` (eq. 3.51) with noise."""
-    p, rng = _apply(base, "generator", truth), np.random.default_rng(seed)
+    p, rng = apply(base, "generator", truth), np.random.default_rng(seed)
     speed = np.linspace(0.1, 1.0, points) * top_rpm * bench.RPM
     frame = pd.DataFrame({"speed_rpm": speed / bench.RPM,
                           "voltage_v": generator.back_emf(p, speed) + rng.normal(0, voltage_sd, points)})
@@ -79,7 +105,7 @@ def current_steps(base: BatteryParams, truth: Mapping[str, float], soc0: float, 
     Integrated by RK4 at ``dt / substeps`` (a finer, different scheme than the fit's);
     the terminal voltage carries noise.
     """
-    plant = bench.thevenin_plant(_apply(base, "battery", truth), parameters=())
+    plant = bench.thevenin_plant(apply(base, "battery", truth), parameters=())
     rk4 = discretise.rk4_step(plant, dt / substeps)
     x, amps = ca.SX.sym("x", 2), ca.SX.sym("i")
     x_next = x

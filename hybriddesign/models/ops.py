@@ -202,16 +202,17 @@ def interp_smooth(x: Any, xp: Sequence[float], fp: Sequence[float], width: float
 
     The kinks of the linear interpolant are rounded by softplus ramps of width
     ``width`` (default a tenth of the smallest knot spacing), so the result is
-    infinitely differentiable and works on CasADi symbols. ``xp`` must be strictly
+    infinitely differentiable and works on CasADi symbols, in ``x`` and in ``fp`` (a
+    symbol column: table values fitted by ``identify``). ``xp`` must be strictly
     increasing. At the knots the error is at most ``log(2) * width * |slope jump|``.
     """
     xp = np.asarray(xp, dtype=float)
-    fp = np.asarray(fp, dtype=float)
     if xp.ndim != 1 or xp.size < 2 or np.any(np.diff(xp) <= 0):
         raise ValueError("interp_smooth: xp must be a strictly increasing sequence of length >= 2")
-    slopes = np.diff(fp) / np.diff(xp)
+    fp = fp if is_symbolic(fp) else np.asarray(fp, dtype=float)
+    slopes = [(fp[k + 1] - fp[k]) / (xp[k + 1] - xp[k]) for k in range(xp.size - 1)]
     w = float(width) if width is not None else 0.1 * float(np.min(np.diff(xp)))
     out = fp[0] + slopes[0] * (x - xp[0])
-    for knot, jump in zip(xp[1:-1], np.diff(slopes)):
-        out = out + jump * softplus(x - knot, 1.0 / w)
+    for k, knot in enumerate(xp[1:-1]):
+        out = out + (slopes[k + 1] - slopes[k]) * softplus(x - knot, 1.0 / w)
     return out
