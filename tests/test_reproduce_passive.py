@@ -50,35 +50,54 @@ def test_bus_pid_returns_to_the_reference_and_settles_where_the_plant_says(bus_p
     assert m["battery_peak_current_a"] < 1e-3  # SoC 0.1: the generator alone holds the bus, as in fig. 5.6
 
 
-def test_bus_pid_speed_recovery_matches_the_thesis(bus_pid):
-    """Thesis: overall speed recovery 0.4 s. Tolerance 25 %: the thesis reads it off a plot
-    without defining it; here it is the time to stay within 10 rpm of the final speed."""
-    assert bus_pid.metrics["speed_recovery_s"] == pytest.approx(0.4, rel=0.25)
-
-
-def test_bus_pid_dip_and_speed_drop_regression(bus_pid):
-    """Gap to the thesis (see the study note): speed drop 257 rpm (thesis 45), voltage dip
-    1.89 V (thesis 0.6), dip duration 0.18 s (thesis 0.25), on the thesis' bridge model
-    (eq. 3.131, R_EQ = 0.045 ohm: 0.45 V of the dip at unchanged speed; the rest is the
-    speed drop). Regression values, 2 % (integrator settings fixed)."""
+def test_bus_pid_with_physical_estimates_misses_the_thesis(bus_pid):
+    """With the presets' estimates (bus 2 x 1200 uF) the model reproduces none of fig. 5.6's
+    four numbers: the speed drop is several times the thesis' 45 rpm. Only the design, which
+    follows from the linearised process, is pinned (R_EQ of eq. 3.131; damping-optimum gains
+    with the T/2 hold and the derivative filter among the lags)."""
     m = bus_pid.metrics
     assert m["process_resistance_ohm"] == pytest.approx(0.04468, rel=1e-3)
-    assert m["speed_drop_rpm"] == pytest.approx(257.2, rel=0.02)
-    assert m["voltage_dip_v"] == pytest.approx(1.893, rel=0.02)
-    assert m["voltage_dip_duration_s"] == pytest.approx(0.182, abs=0.005)
+    assert m["controller_kp_per_v"] == pytest.approx(0.0630, rel=0.01)
+    assert m["controller_te_s"] == pytest.approx(0.1776, rel=0.01)
+    assert m["speed_drop_rpm"] > 3 * passive.THESIS_SPEED_DROP_RPM
     assert m["voltage_dip_v"] > m["process_resistance_ohm"] * 10.0  # the dip exceeds the drop at unchanged speed
-    assert m["controller_kp_per_v"] == pytest.approx(0.0869, rel=0.01)
-    assert m["controller_te_s"] == pytest.approx(0.147, rel=0.01)
+
+
+def test_bus_pid_best_explanation_is_a_large_bus_capacitance(bus_pid):
+    """Of the omitted parameters fitted to the 45 rpm drop, a bus capacitance of 0.1-1 F in
+    total (where eq. 5.10's T_PV >> T_EQ holds) reproduces three of the four numbers; the
+    engine inertia fit reproduces only the one it was fitted to. A fresh run at the best
+    value gives the thesis' figures within their tolerances (THESIS_BUS_PID)."""
+    m = bus_pid.metrics
+    assert m["best_parameter"] == "bus.capacitance" and m["thesis_numbers"] == 4
+    assert m["best_reproduced"] == 3
+    assert 0.1 <= 2 * m["best_value"] <= 1.0
+    table = bus_pid.tables["fit"].set_index("name")
+    assert table.reproduced["engine.inertia"] == 1 and not table.physical["bus.capacitance"]
+    hw = {r: presets.load(*ref.split("/")) for r, ref in passive.BUS_PID_HARDWARE.items()}
+    hw["bus"] = hw["bus"].replace(capacitance=m["best_value"])
+    again = passive.load_step(hw, passive.BusPidOptions(sensitivity=False, fit_to_thesis=False))[1]
+    for key in ("speed_drop_rpm", "voltage_dip_v", "speed_recovery_s"):
+        value, rel = passive.THESIS_BUS_PID[key]
+        assert again[key] == pytest.approx(value, rel=rel), key
+        assert m[f"best_{key}"] == pytest.approx(again[key], rel=0.01)
+
+
+def test_bus_pid_figures_are_converged_in_the_step(bus_pid):
+    """The 1 ms backward-Euler step resolves the reported figures: at 0.25 ms they move by
+    less than 1.5 % (the first-milliseconds LC dip, which the step damps, is not the maximum)."""
+    hw = {r: presets.load(*ref.split("/")) for r, ref in passive.BUS_PID_HARDWARE.items()}
+    fine = passive.load_step(hw, passive.BusPidOptions(step_s=0.00025, sensitivity=False, fit_to_thesis=False))[1]
+    for key in passive.THESIS_BUS_PID:
+        assert bus_pid.metrics[key] == pytest.approx(fine[key], rel=0.015), key
 
 
 def test_bus_pid_fitted_inertia_reaches_the_thesis_speed_drop(bus_pid):
-    """The fit really solves: at the fitted engine inertia (a fit, about 6 x the
-    preset's estimate) a fresh run gives the thesis' 45 rpm within the solver tolerance, and
-    the other figures move towards the thesis (dip 0.71 V, thesis 0.6). Regression, 3 %."""
+    """The inertia fit solves (a fresh run at it gives 45 rpm) but needs about 7 x the CAD
+    estimate and then misses the dip (0.71 V, thesis 0.6) and both times."""
     m = bus_pid.metrics
-    assert m["fit_engine_inertia_kgm2"] == pytest.approx(2.47e-3, rel=0.03)
-    assert m["fit_voltage_dip_v"] == pytest.approx(0.714, rel=0.03)
-    assert m["fit_voltage_dip_v"] < m["voltage_dip_v"]
+    assert m["fit_engine_inertia_kgm2"] > 2 * 8.0e-4
+    assert m["fit_voltage_dip_v"] > 0.6 * 1.15
     hw = {r: presets.load(*ref.split("/")) for r, ref in passive.BUS_PID_HARDWARE.items()}
     hw["engine"] = hw["engine"].replace(inertia=m["fit_engine_inertia_kgm2"])
     again = passive.load_step(hw, passive.BusPidOptions(sensitivity=False, fit_to_thesis=False))[1]

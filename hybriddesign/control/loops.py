@@ -134,6 +134,13 @@ def bus_voltage_design(process: BusVoltageProcess, rule: str, ratio: float) -> d
     return do.make_design("PI", kp, ti, 0.0, num, den, (ratio,) * 2)
 
 
+def bus_loop_lags(period: float, sensor_lag: float, rule: str) -> tuple[float, float, float]:
+    """Controller-side lags of the bus-voltage loop for the design: the zero-order hold as
+    ``T/2`` (the rule of every loop of this module), the sensor lag, and for the PID rules the
+    derivative filter ``T_f = T`` of :func:`bus_gains` as a lag on the controller output."""
+    return period / 2, sensor_lag, period if rule != "pi_summed" else 0.0
+
+
 def bus_gains(design: do.Design, period: float, gain_scale: float = 1.0) -> PIDGains:
     """Discrete gains of a bus-voltage design: throttle limited to [0, 1], the derivative
     filtered at the sample time ``period``, ``K_R`` times ``gain_scale`` (sec. 6.2.2 ran below design)."""

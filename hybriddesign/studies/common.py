@@ -16,11 +16,20 @@ units) and the figures of the modified run.
 Fit (:func:`fit`, :func:`fit_parameter`, :func:`fit_metrics`): the factor at which one
 figure equals the thesis' (:func:`hybriddesign.identify.fitting.fit_factor`), the figures
 there, and their metrics ``fit_<name>`` (the fitted value) and ``fit_<tag><figure>``.
+
+Explanation (:func:`explain`, :func:`best_metrics`): every omitted parameter that could
+explain a figure (a :class:`Candidate` with the range judged physical) is fitted to it in
+turn; each gets a row with its value, whether that is physical, and how many of the
+thesis' numbers (``{figure: (value, relative tolerance)}``) the model then reproduces. The
+best is the one reproducing most with a physical value, then most at all, then the
+smallest change; its metrics are ``best_<figure>``, ``best_parameter``, ``best_value``,
+``best_reproduced`` and ``thesis_numbers``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
@@ -182,3 +191,60 @@ def fit_metrics(fitted: Mapping, name: str, keys: Sequence[str] | None = None, t
         return {}
     keys = [k for k in fitted if k not in ("factor", "value")] if keys is None else keys
     return {f"fit_{name}": fitted[value], **{f"fit_{tag}{k}": fitted[k] for k in keys if k in fitted}}
+
+
+# --- best explanation ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """An omitted parameter that could explain a thesis figure: ``role.field`` (or an option,
+    role ``"options"``), its label, the SI range judged physical and why, the fit bracket."""
+
+    role: str
+    field: str
+    label: str
+    physical: tuple[float, float]
+    why: str
+    bracket: tuple[float, float] = (0.25, 16.0)
+
+
+def reproduced(figures: Mapping, thesis: Mapping[str, tuple[float, float]]) -> int:
+    """How many thesis numbers ``{figure: (value, rel)}`` the figures meet within their tolerance."""
+    return sum(1 for k, (v, rel) in thesis.items()
+               if k in figures and math.isfinite(figures[k]) and abs(figures[k] - v) <= rel * abs(v))
+
+
+def explain(candidates: Sequence[Candidate], hardware: Mapping, options: pydantic.BaseModel,
+            figures: Callable[[Mapping, Any], dict], metric: str, thesis: Mapping[str, tuple[float, float]]
+            ) -> tuple[pd.DataFrame, dict]:
+    """Fit each candidate to the thesis' ``metric`` and rank them (module doc); the table and the best row.
+
+    A candidate the bracket cannot bring to the target gets a row with ``error`` and 0
+    reproduced. The best row is ``{}`` when no candidate solved.
+    """
+    target = thesis[metric][0]
+    rows = []
+    for c in candidates:
+        base = getattr(options if c.role == "options" else hardware[c.role], c.field)
+        run = lambda f, c=c: (figures(*_varied(hardware, options, Assumed(c.role, c.field, c.label, c.why), f)[:2]), None)  # noqa: E731
+        fitted, _ = fit(run, metric, target, c.label, c.bracket)
+        row = {"parameter": c.label, "name": f"{c.role}.{c.field}", "why": c.why, **fitted}
+        if "error" not in fitted:
+            value = fitted["factor"] * base
+            row.update(value=value, physical=c.physical[0] <= value <= c.physical[1], reproduced=reproduced(fitted, thesis))
+        else:
+            row.update(physical=False, reproduced=0)
+        rows.append(row)
+    solved = [r for r in rows if "error" not in r]
+    rank = lambda r: (r["reproduced"] * r["physical"], r["reproduced"], -abs(math.log(r["factor"])))  # noqa: E731
+    return pd.DataFrame(rows), (max(solved, key=rank) if solved else {})
+
+
+def best_metrics(best: Mapping, keys: Sequence[str], thesis: Mapping) -> dict:
+    """``best_<key>`` of the best explanation, ``best_parameter``, ``best_value``, ``best_reproduced``,
+    ``thesis_numbers`` (only the last when no candidate solved)."""
+    if not best:
+        return {"thesis_numbers": len(thesis)}
+    return {"best_parameter": best["name"], "best_value": best["value"], "best_reproduced": best["reproduced"],
+            "thesis_numbers": len(thesis), **{f"best_{k}": best[k] for k in keys if k in best}}

@@ -107,7 +107,7 @@ def voltage_loop(hardware, opt: LoopOptions, reference: float, design_load: dict
     """Topology, design point (bus at ``reference`` under ``design_load``), process, design, gains."""
     topo = build(hardware, opt)
     point = loops.held_point(topo, reference, design_load, opt.soc)
-    process = loops.bus_process(hardware, point, (opt.period_s, opt.sensor_lag_s))
+    process = loops.bus_process(hardware, point, loops.bus_loop_lags(opt.period_s, opt.sensor_lag_s, opt.design))
     design = loops.bus_voltage_design(process, opt.design, opt.ratios)
     return topo, point, process, design, loops.bus_gains(design, opt.period_s, opt.gain_scale)
 
@@ -236,30 +236,53 @@ def reproduce_dc_bus_pid(study: Study, ctx: RunContext) -> StudyResult:
     notes = [bus_pid_note(figures, opt, hardware)]
     if opt.fit_to_thesis:
         with ctx.stage("fit"):
-            fitted = common.fit_parameter(hardware, "engine", "inertia", lambda hw: load_step(hw, opt)[1],
-                                          "speed_drop_rpm", THESIS_SPEED_DROP_RPM)
-        tables["fit"] = pd.DataFrame([fitted])
-        metrics_out.update(common.fit_metrics(fitted, "engine_inertia_kgm2", FIT_BUS_PID))
-        notes.append(fit_inertia_note(fitted, hardware))
+            table, best = common.explain(BUS_PID_CANDIDATES, hardware, opt, lambda hw, o: load_step(hw, o)[1],
+                                         "speed_drop_rpm", THESIS_BUS_PID)
+        tables["fit"] = table
+        inertia = table[table.name == "engine.inertia"].iloc[0].dropna().to_dict()
+        metrics_out.update(common.fit_metrics(inertia, "engine_inertia_kgm2", FIT_BUS_PID))
+        metrics_out.update(common.best_metrics(best, tuple(THESIS_BUS_PID), THESIS_BUS_PID))
+        notes.append(explanation_note(table, best, figures))
     tables["record"] = run.frame.reset_index()
     return StudyResult(metrics=metrics_out, tables=tables, figures={"fig_5_6": step_figure(run, opt)}, notes=notes)
 
 
 FIT_BUS_PID = ("speed_recovery_s", "voltage_dip_v", "voltage_dip_duration_s")
+# Fig. 5.6 as read off the plot, with the tolerance of a plot reading of an "about" figure.
+THESIS_BUS_PID = {"speed_drop_rpm": (THESIS_SPEED_DROP_RPM, 0.15), "voltage_dip_v": (0.6, 0.15),
+                  "voltage_dip_duration_s": (0.25, 0.2), "speed_recovery_s": (0.4, 0.25)}
+BUS_PID_CANDIDATES = (
+    common.Candidate("engine", "inertia", "engine inertia", (2.0e-4, 8.0e-4),
+                     "CAD estimate 4e-4 kg m^2 (engine preset) within a factor 2"),
+    common.Candidate("bus", "capacitance", "bus capacitance (each of 2)", (0.6e-3, 6.0e-3),
+                     "table 6.1: 1200 uF electrolytics, 1 to 10 of them", (0.5, 1000.0)),
+    common.Candidate("engine", "servo_time_constant", "throttle servo lag", (0.02, 0.15),
+                     "RC servo transit 0.1-0.15 s per 60 deg, first-order equivalent", (0.05, 4.0)),
+    common.Candidate("options", "sensor_lag_s", "bus voltage sensor lag", (0.0, 0.02),
+                     "divider and moving average of fig. 6.7, up to two sample periods", (0.05, 4.0)),
+)
 
 
-def fit_inertia_note(fitted: dict, hardware) -> str:
-    if "error" in fitted:
-        return f"Fitted inertia: {fitted['error']}."
-    shaft = fitted["value"] + hardware["generator"].inertia
-    return (
-        f"Fit to fig. 5.6: the thesis' {THESIS_SPEED_DROP_RPM:g} rpm speed drop needs an engine inertia of "
-        f"{fitted['value']:.2e} kg m^2 ({fitted['factor']:.1f} x the preset's estimate; shaft total {shaft:.2e} with "
-        f"the generator rotor), all other parameters as they are. There the model gives a dip of "
-        f"{fitted['voltage_dip_v']:.2f} V (thesis 0.6) lasting {fitted['voltage_dip_duration_s']:.2f} s (thesis 0.25) "
-        f"and a speed recovery of {fitted['speed_recovery_s']:.2f} s (thesis 0.4). The inertia is a fit to one "
-        "figure, not a measurement: the thesis' CAD value is not given."
-    )
+def explanation_note(table: pd.DataFrame, best: dict, physical: dict) -> str:
+    """The fig. 5.6 table: thesis, model with physical estimates, each candidate, what remains."""
+    def figs(f):
+        return ", ".join(f"{k} {f[k]:.3g}" for k in THESIS_BUS_PID if k in f and math.isfinite(f[k]))
+    thesis = ", ".join(f"{k} {v:g} (+-{rel:.0%})" for k, (v, rel) in THESIS_BUS_PID.items())
+    rows = [f"{r['parameter']}: " + (r["error"] if isinstance(r.get("error"), str) else
+            f"{r['value']:.3g} SI ({r['factor']:.3g} x, {'physical' if r['physical'] else 'not physical'}), "
+            f"{r['reproduced']}/{len(THESIS_BUS_PID)}: {figs(r)}") for r in table.to_dict("records")]
+    head = (f"Fig. 5.6 explained. Thesis: {thesis}. Model with physical estimates: {figs(physical)} "
+            f"({common.reproduced(physical, THESIS_BUS_PID)}/{len(THESIS_BUS_PID)}). Each omitted parameter fitted to "
+            "the speed drop: " + "; ".join(rows) + ". ")
+    if not best:
+        return head + "No candidate reaches the thesis' speed drop."
+    missed = [k for k, (v, rel) in THESIS_BUS_PID.items() if not abs(best[k] - v) <= rel * v]
+    return head + (
+        f"Best explanation: {best['parameter']} = {best['value']:.3g} ({'physical' if best['physical'] else 'not physical'})"
+        f", {best['reproduced']}/{len(THESIS_BUS_PID)} reproduced; unexplained: {', '.join(missed) or 'nothing'}. "
+        "The bus capacitance is the explanation that fits: 0.1-0.8 F in total is where the thesis' design rule "
+        "eq. 5.10 (T_PV >> T_EQ) holds with its stated hardware, so the thesis' chapter-5 simulation behaves as if "
+        "C_DC were of that order, far above the table 6.1 filter capacitors (hence not physical for the rig).")
 
 
 def step_figure(run: SimResult, opt: BusPidOptions):
