@@ -13,6 +13,8 @@ import pytest
 
 from hybriddesign import presets
 from hybriddesign.control import loops
+from hybriddesign.models import rectifier as rectifier_model
+from hybriddesign.powertrain import topologies
 from hybriddesign.studies.kinds import passive
 from hybriddesign.studies.registry import RunContext, Study, kinds
 
@@ -177,15 +179,36 @@ def test_power_unit_regression_where_the_thesis_is_missed(power_unit):
     assert len(table) == 2 * len(passive.POWER_UNIT_SENSITIVITY) and "error" not in table.columns
 
 
-def test_fitted_commutation_drop_reaches_the_thesis_speed(power_unit):
+def test_fitted_commutation_drop_is_a_what_if(power_unit):
     """The thesis' 13750 rpm at 1 ohm needs 3.55 x the overlap drop of the measured inductance
-    (regression, 3 %); there the generator gives more (38 A, above the thesis' 30-35 A band)
-    and the battery less, a sign the fit is not the whole story."""
+    (regression, 3 %): not physical, so it is reported as a what-if and the best explanation
+    stays the measured value; there the generator gives more (38 A, above the thesis' 30-35 A)."""
     m = power_unit.metrics
     assert m["fit_commutation_scale"] == pytest.approx(3.55, rel=0.03)
     assert m["fit_1ohm_generator_current_a"] > m["1ohm_generator_current_a"]
     assert m["fit_1ohm_battery_current_a"] < m["1ohm_battery_current_a"]
     assert power_unit.tables["fit"].speed_rpm[0] == pytest.approx(passive.THESIS_LOADED_SPEED_RPM, rel=0.01)
+    assert m["best_parameter"] == "rectifier.commutation_scale" and m["best_value"] == 1.0
+    assert m["best_reproduced"] == m["reproduced"] == 5 and m["thesis_numbers"] == len(passive.THESIS_POWER_UNIT)
+    assert m["fit_reproduced"] <= len(passive.THESIS_POWER_UNIT)
+
+
+def test_thesis_loaded_speed_is_inconsistent_with_its_generator_data(power_unit):
+    """Sec. 6.2.2's 13750 rpm at 2 and 1.33 ohm: with table 4.3's generator the rectified EMF
+    there is above 75 V, and holding the bus at the model's 46-50 V at 25-36 A would need more
+    than 4 x the model's generator-rectifier resistance. The thesis' own 1500 W at about
+    10500 rpm is reproduced within its 10 %."""
+    hw = {r: presets.load(*ref.split("/")) for r, ref in passive.HARDWARE.items()}
+    emf = float(rectifier_model.generator_rectifier_dc(hw["generator"], hw["rectifier"],
+                                                       passive.THESIS_LOADED_SPEED_RPM / topologies.RPM, 0.0)["emf"])
+    assert emf > 75.0
+    for row in power_unit.tables["loads"].itertuples():
+        if row.load_ohm in (2.0, 1.33):
+            r_eq = float(rectifier_model.generator_rectifier_dc(hw["generator"], hw["rectifier"],
+                         row.speed_rpm / topologies.RPM, row.generator_current_a)["resistance"])
+            assert (emf - row.bus_voltage_v) / row.generator_current_a > 4 * r_eq
+            assert row.speed_rpm < 13500.0 * 0.8
+    assert power_unit.metrics["speed_rpm_at_1500w"] == pytest.approx(10500.0, rel=0.10)
 
 
 def test_a_load_beyond_the_sources_is_a_recorded_bus_collapse():

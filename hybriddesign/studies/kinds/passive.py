@@ -427,8 +427,7 @@ def reproduce_power_unit_tests(study: Study, ctx: RunContext) -> StudyResult:
         runs = resistor_runs(hardware, opt, opt.loads_ohm)
     ctx.record_solver("simulate", method="backward_euler", step_s=opt.step_s, newton_iterations=opt.newton_iterations)
     rows = [{"load_ohm": ohm, **load_figures(run, hardware, opt)} for ohm, run in runs.items()]
-    out = {f"{load_tag(r['load_ohm'])}_{k}": v for r in rows for k, v in r.items() if k != "load_ohm"}
-    out.update(headline(rows))
+    out = {k: v for k, v in thesis_figures(rows).items() if k != "speed_rpm_at_1500w"}
     tables = {"loads": pd.DataFrame(rows)}
     peak = min(opt.loads_ohm)
     at_peak = lambda hw, o: load_figures(resistor_runs(hw, o, [peak])[peak], hw, o)  # noqa: E731
@@ -436,29 +435,79 @@ def reproduce_power_unit_tests(study: Study, ctx: RunContext) -> StudyResult:
         with ctx.stage("sensitivity"):
             tables["sensitivity"] = common.sensitivity(POWER_UNIT_SENSITIVITY, hardware, opt, at_peak, (0.5, 2.0))
     notes = [power_unit_note(rows, opt), speed_note(rows, hardware)]
+    model = thesis_figures(rows)
+    out.update(reproduced=common.reproduced(model, THESIS_POWER_UNIT), thesis_numbers=len(THESIS_POWER_UNIT))
+    if "speed_rpm_at_1500w" in model:
+        out["speed_rpm_at_1500w"] = model["speed_rpm_at_1500w"]
     if opt.fit_to_thesis:
         with ctx.stage("fit"):
             fitted = common.fit_parameter(hardware, "rectifier", "commutation_scale", lambda hw: at_peak(hw, opt),
                                           "speed_rpm", THESIS_LOADED_SPEED_RPM, bracket=(1.0, 8.0))
+            what_if = what_if_figures(hardware, opt, fitted)
         tables["fit"] = pd.DataFrame([fitted])
         keys = ("generator_current_a", "battery_current_a", "generator_power_w", "total_power_w", "fuel_ml_per_min")
         out.update(common.fit_metrics(fitted, "commutation_scale", keys, tag=f"{load_tag(peak)}_"))
-        notes.append(fit_scale_note(fitted, peak))
+        out.update(power_unit_best(hardware, model, fitted, what_if))
+        notes.append(fit_scale_note(fitted, peak, model, what_if))
     return StudyResult(metrics=out, tables=tables, figures={"power_split": power_split_figure(rows)}, notes=notes)
 
 
-def fit_scale_note(fitted: dict, peak: float) -> str:
+# Sec. 6.2.2 as stated: value and relative tolerance (half the stated range, or 10 % for "about").
+THESIS_POWER_UNIT = {
+    "4ohm_speed_rpm": (10000.0, 0.10), "2ohm_speed_rpm": (13750.0, 0.02), "1p33ohm_speed_rpm": (13750.0, 0.02),
+    "generator_current_max_a": (32.5, 0.11), "1p33ohm_generator_power_w": (1700.0, 0.10),
+    "1ohm_battery_current_a": (16.0, 0.10), "1ohm_total_power_w": (2350.0, 0.065),
+    "fuel_ml_per_min_at_1500w": (30.0, 0.10), "speed_rpm_at_1500w": (10500.0, 0.10)}
+
+
+def thesis_figures(rows: list[dict]) -> dict:
+    """The sec. 6.2.2 figures of the load rows: per-load keys, :func:`headline`, speed at 1500 W."""
+    out = {f"{load_tag(r['load_ohm'])}_{k}": v for r in rows for k, v in r.items() if k != "load_ohm"}
+    out.update(headline(rows))
+    done = sorted((r for r in rows if "event" not in r), key=lambda r: r["generator_power_w"])
+    if len(done) > 1 and done[0]["generator_power_w"] <= 1500.0 <= done[-1]["generator_power_w"]:
+        out["speed_rpm_at_1500w"] = float(np.interp(1500.0, [r["generator_power_w"] for r in done],
+                                                    [r["speed_rpm"] for r in done]))
+    return out
+
+
+def what_if_figures(hardware, opt: PowerUnitOptions, fitted: dict) -> dict:
+    """:func:`thesis_figures` of every load at the fitted commutation drop ({} if the fit failed)."""
     if "error" in fitted:
-        return f"Fitted commutation drop: {fitted['error']}."
+        return {}
+    hw = common.scaled(hardware, "rectifier", "commutation_scale", fitted["factor"])
+    runs = resistor_runs(hw, opt, opt.loads_ohm)
+    return thesis_figures([{"load_ohm": ohm, **load_figures(run, hw, opt)} for ohm, run in runs.items()])
+
+
+def power_unit_best(hardware, model: dict, fitted: dict, what_if: dict) -> dict:
+    """``best_*`` of sec. 6.2: the commutation what-if is not physical (several times the overlap drop of
+    the measured inductance), so the best explanation is the model with the measured value unless no
+    physical value is left to compare (:func:`common.best_metrics`)."""
+    scale = hardware["rectifier"].commutation_scale
+    best = {"name": "rectifier.commutation_scale", "value": scale,
+            "reproduced": common.reproduced(model, THESIS_POWER_UNIT), **model}
+    metrics_out = common.best_metrics(best, tuple(THESIS_POWER_UNIT), THESIS_POWER_UNIT)
+    if what_if:
+        metrics_out["fit_reproduced"] = common.reproduced(what_if, THESIS_POWER_UNIT)
+    return metrics_out
+
+
+def fit_scale_note(fitted: dict, peak: float, model: dict, what_if: dict) -> str:
+    if "error" in fitted:
+        return f"What-if commutation drop: {fitted['error']}."
+    n = len(THESIS_POWER_UNIT)
     return (
-        f"Fit to the thesis' {THESIS_LOADED_SPEED_RPM:g} rpm under load: at {peak:g} ohm the model reaches it "
-        f"with the commutation-overlap drop {fitted['factor']:.2f} x the one computed from the measured inductance "
-        f"(rectifier.commutation_scale). There the generator gives {fitted['generator_current_a']:.1f} A "
-        f"({fitted['generator_power_w']:.0f} W; thesis 30-35 A, about 1700 W), the battery "
+        f"What-if, not a reproduction: the thesis' {THESIS_LOADED_SPEED_RPM:g} rpm under load is reached at "
+        f"{peak:g} ohm with the commutation-overlap drop {fitted['factor']:.2f} x the one computed from the measured "
+        f"inductance (rectifier.commutation_scale), not physical. There the generator gives "
+        f"{fitted['generator_current_a']:.1f} A ({fitted['generator_power_w']:.0f} W; thesis 30-35 A), the battery "
         f"{fitted['battery_current_a']:.1f} A (thesis about 16 A), {fitted['total_power_w']:.0f} W in total "
-        f"(thesis 2200-2500 W) at {fitted['fuel_ml_per_min']:.1f} ml/min. A fit to one figure; the thesis does not "
-        "say where the extra lossless drop comes from (wiring inductance, a higher inductance at the operating "
-        "frequency than the LCR meter's)."
+        f"(thesis 2200-2500 W) at {fitted['fuel_ml_per_min']:.1f} ml/min. Of the {n} sec. 6.2.2 numbers the "
+        f"what-if reproduces {common.reproduced(what_if, THESIS_POWER_UNIT)}, the model with the measured "
+        f"inductance {common.reproduced(model, THESIS_POWER_UNIT)} (tolerances in THESIS_POWER_UNIT); the best "
+        "explanation with physical values is the model, and the 13500-14000 rpm an inconsistency of the thesis with "
+        "its own generator data (see the speed note)."
     )
 
 
@@ -494,23 +543,27 @@ def power_split_figure(rows: list[dict]):
     return fig
 
 
-def speed_note(rows: list[dict], hardware, thesis_rpm: float = 13750.0) -> str:
-    """Why the engine speed under load misses the thesis' 13500-14000 rpm (sec. 6.2.2)."""
+def speed_note(rows: list[dict], hardware) -> str:
+    """Sec. 6.2.2's 13500-14000 rpm at 2 and 1.33 ohm against the thesis' own generator data: an inconsistency."""
     done = [r for r in rows if "event" not in r]
     if not done:
         return ""
-    r = max(done, key=lambda r: r["generator_current_a"])
     g, rect = hardware["generator"], hardware["rectifier"]
-    emf = float(rectifier_model.generator_rectifier_dc(g, rect, thesis_rpm / topologies.RPM, 0.0)["emf"])
-    needed = (emf - r["bus_voltage_v"]) / r["generator_current_a"]
-    model = float(rectifier_model.generator_rectifier_dc(g, rect, r["speed_rpm"] / topologies.RPM, 0.0)["resistance"])
+    emf = float(rectifier_model.generator_rectifier_dc(g, rect, THESIS_LOADED_SPEED_RPM / topologies.RPM, 0.0)["emf"])
+    parts = []
+    for r in (r for r in done if r["load_ohm"] in (2.0, 1.33)):
+        model = float(rectifier_model.generator_rectifier_dc(g, rect, r["speed_rpm"] / topologies.RPM,
+                                                             r["generator_current_a"])["resistance"])
+        parts.append(f"{r['load_ohm']:g} ohm: {(emf - r['bus_voltage_v']) / r['generator_current_a']:.2f} ohm needed "
+                     f"at {r['generator_current_a']:.1f} A against R_EQ = {model:.3f} ohm, the model at "
+                     f"{r['speed_rpm']:.0f} rpm")
     return (
-        f"Engine speed: on the passive bus the generator EMF is tied to the bus, E_dc(w) = v + R_EQ i. At "
-        f"{r['load_ohm']:g} ohm the model runs {r['speed_rpm']:.0f} rpm; {thesis_rpm:.0f} rpm (thesis) would give "
-        f"E_dc = {emf:.1f} V with the measured KV, i.e. {needed:.2f} ohm between EMF and bus at "
-        f"{r['generator_current_a']:.1f} A, against this model's R_EQ = {model:.2f} ohm there. Either the KV "
-        "reading, a larger commutation reactance or wiring the thesis does not report; the default keeps the "
-        "measured inductance (the drop fitted to the thesis speed is below)."
+        f"Inconsistency of the thesis with the computation: it states 13500-14000 rpm at 2 and 1.33 ohm, but with "
+        f"its own generator data (table 4.3) the rectified EMF at {THESIS_LOADED_SPEED_RPM:g} rpm is {emf:.1f} V, "
+        "and holding the bus at 46-50 V would need a source impedance several times the line resistance plus "
+        "commutation overlap (" + "; ".join(parts) + "). The thesis itself puts 1500 W at about 10500 rpm; the "
+        "model is there at " + (f"{speed:.0f} rpm." if (speed := thesis_figures(rows).get("speed_rpm_at_1500w"))
+                                else "no interpolable point.")
     )
 
 
