@@ -166,6 +166,24 @@ def test_lags_fitted_to_the_recovery_put_the_settling_near_the_thesis(sharing):
     assert m["fit_lags_small_voltage_dip_v"] == pytest.approx(m["fit_small_voltage_dip_v"], rel=0.01)
 
 
+def test_fig_5_10a_best_explanation_is_the_filtered_reference_lag(sharing):
+    """Of the lags fitted to the 15 ms recovery, neither T_eu nor T_dc alone reaches it; both
+    together at T_eu about 10 ms (the converter's lag behind its low-pass filtered reference)
+    reproduce recovery and settling (two of the three numbers, physical). The dip stays the
+    droop (0.13 V), whatever the lags: the thesis' 0.75 V bottoms at the battery diode onset."""
+    study, result = sharing
+    m = result.metrics
+    assert m["best_parameter"] == "converter.time_constant+rig.sensor_lag"
+    assert m["best_reproduced"] == 2 and m["thesis_numbers"] == 3
+    assert m["best_value"] == pytest.approx(10e-3, rel=0.05)
+    assert m["best_small_recovery_s"] == pytest.approx(15e-3, rel=2e-3)
+    assert m["best_small_settling_s"] == pytest.approx(50e-3, rel=0.25)
+    assert m["best_small_voltage_dip_v"] == pytest.approx(m["small_voltage_dip_v"], rel=1e-6)
+    assert study.options.reference_v - study.options.battery_onset_v == pytest.approx(0.75, rel=0.1)
+    table = result.tables["explain"].set_index("name")
+    assert table.reproduced["converter.time_constant"] == 0 and table.reproduced["rig.sensor_lag"] == 0
+
+
 def test_large_signal_converters_at_their_joint_limit_and_battery_takes_the_rest(sharing):
     """Thesis fig. 5.10b: converters at the joint 100 A limit, the battery supplies the rest
     (20 A there from no load; here 22 A from the 2 A base load). Held to 0.05 A: the smooth

@@ -199,7 +199,9 @@ def fit_metrics(fitted: Mapping, name: str, keys: Sequence[str] | None = None, t
 @dataclass(frozen=True)
 class Candidate:
     """An omitted parameter that could explain a thesis figure: ``role.field`` (or an option,
-    role ``"options"``), its label, the SI range judged physical and why, the fit bracket."""
+    role ``"options"``), its label, the SI range judged physical and why, the fit bracket, and
+    ``also``: further hardware ``(role, field)`` scaled by the same factor (a joint candidate,
+    judged physical by ``role.field``; ``why`` must cover the others)."""
 
     role: str
     field: str
@@ -207,6 +209,15 @@ class Candidate:
     physical: tuple[float, float]
     why: str
     bracket: tuple[float, float] = (0.25, 16.0)
+    also: tuple[tuple[str, str], ...] = ()
+
+
+def _candidate_run(c: Candidate, hardware: Mapping, options: pydantic.BaseModel, factor: float) -> tuple[dict, Any]:
+    """Hardware and options with the candidate (and its ``also`` fields) times ``factor``."""
+    hw, opt = _varied(hardware, options, Assumed(c.role, c.field, c.label, c.why), factor)[:2]
+    for role, field in c.also:
+        hw = scaled(hw, role, field, factor)
+    return hw, opt
 
 
 def reproduced(figures: Mapping, thesis: Mapping[str, tuple[float, float]]) -> int:
@@ -227,9 +238,10 @@ def explain(candidates: Sequence[Candidate], hardware: Mapping, options: pydanti
     rows = []
     for c in candidates:
         base = getattr(options if c.role == "options" else hardware[c.role], c.field)
-        run = lambda f, c=c: (figures(*_varied(hardware, options, Assumed(c.role, c.field, c.label, c.why), f)[:2]), None)  # noqa: E731
+        run = lambda f, c=c: (figures(*_candidate_run(c, hardware, options, f)), None)  # noqa: E731
         fitted, _ = fit(run, metric, target, c.label, c.bracket)
-        row = {"parameter": c.label, "name": f"{c.role}.{c.field}", "why": c.why, **fitted}
+        row = {"parameter": c.label, "name": "+".join(f"{r}.{f}" for r, f in ((c.role, c.field), *c.also)),
+               "why": c.why, **fitted}
         if "error" not in fitted:
             value = fitted["factor"] * base
             row.update(value=value, physical=c.physical[0] <= value <= c.physical[1], reproduced=reproduced(fitted, thesis))

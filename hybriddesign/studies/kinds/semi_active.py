@@ -385,7 +385,56 @@ def reproduce_load_sharing(study: Study, ctx: RunContext) -> StudyResult:
             tables["fit_lags_response_small"] = lagged
             fig["fit_small_droop_lags"] = _sharing_figure(lagged, opt,
                                                           "(a), R_o and lags fitted to the dip and recovery")
-    return StudyResult(metrics_, tables, fig, [_sharing_note(metrics_, opt, hw)])
+        with ctx.stage("explain"):
+            table, best = common.explain(SHARING_CANDIDATES, hw, opt, _small_only, "small_recovery_s", THESIS_SHARING)
+        tables["explain"] = table
+        metrics_.update(common.best_metrics(best, tuple(THESIS_SHARING), THESIS_SHARING))
+    notes = [_sharing_note(metrics_, opt, hw)] + ([_explain_note(table, best, figures, opt)] if opt.fit_to_thesis else [])
+    return StudyResult(metrics_, tables, fig, notes)
+
+
+# Fig. 5.10a as read off the plot, with the tolerance of a plot reading.
+THESIS_SHARING = {"small_voltage_dip_v": (0.75, 0.10), "small_recovery_s": (15e-3, 0.20),
+                  "small_settling_s": (50e-3, 0.25)}
+SHARING_CANDIDATES = (
+    common.Candidate("converter", "time_constant", "converter lag T_eu", (1e-3, 20e-3),
+                     "eq. 4.8 lag of the converter's response to its low-pass filtered reference (sec. 5.4.2 "
+                     "filters the reference): a filter of 8-160 Hz", (0.5, 16.0)),
+    common.Candidate("rig", "sensor_lag", "bus voltage sensor lag T_dc", (0.1e-3, 10e-3),
+                     "RC anti-aliasing filter of 16-1600 Hz", (0.5, 16.0)),
+    common.Candidate("converter", "time_constant", "T_eu and T_dc together", (1e-3, 20e-3),
+                     "T_eu as above; T_dc scaled with it stays within an RC filter of 16-1600 Hz up to 10 x",
+                     (0.5, 10.0), also=(("rig", "sensor_lag"),)),
+)
+
+
+def _small_only(hw: Mapping[str, Params], opt: SharingOptions) -> dict[str, float]:
+    """The ``small_*`` figures of the small step alone."""
+    return _small_figures(run_load_sharing(hw, opt, opt.small_step_a)[0], opt)
+
+
+def _explain_note(table: pd.DataFrame, best: dict, figures: Mapping, opt: SharingOptions) -> str:
+    """The fig. 5.10a table: thesis, model with physical estimates, each candidate, what remains."""
+    def figs(f):
+        return ", ".join(f"{k} {f[k]:.3g}" for k in THESIS_SHARING if isinstance(f.get(k), float))
+    rows = [f"{r['parameter']}: " + (r["error"] if isinstance(r.get("error"), str) else
+            f"{r['value']:.3g} SI ({'physical' if r['physical'] else 'not physical'}), {r['reproduced']}/"
+            f"{len(THESIS_SHARING)}: {figs(r)}") for r in table.to_dict("records")]
+    thesis = ", ".join(f"{k} {v:g} (+-{rel:.0%})" for k, (v, rel) in THESIS_SHARING.items())
+    out = (f"Fig. 5.10a explained. Thesis: {thesis}. Model with physical estimates: {figs(figures)} "
+           f"({common.reproduced(figures, THESIS_SHARING)}/{len(THESIS_SHARING)}). Each omitted parameter fitted to "
+           "the 15 ms recovery: " + "; ".join(rows) + ". ")
+    if best:
+        missed = [k for k, (v, rel) in THESIS_SHARING.items() if not abs(best[k] - v) <= rel * v]
+        out += (f"Best explanation: {best['parameter']} = {best['value']:.3g} "
+                f"({'physical' if best['physical'] else 'not physical'}), {best['reproduced']}/{len(THESIS_SHARING)}; "
+                f"unexplained: {', '.join(missed) or 'nothing'}. ")
+    return out + (
+        f"The dip does not depend on any lag: it is the droop dI (R_o + r_d) / n of the lag model (eq. 4.8). The "
+        f"thesis' bus bottoms where the battery diode starts to conduct ({opt.battery_onset_v:g} V, "
+        f"{opt.reference_v - opt.battery_onset_v:.2f} V below the reference), so its 0.75 V dip was clamped by the "
+        "battery; the thesis validated with the primary-level cascade model of each converter, whose transient sag "
+        "the lag model does not have (not modelled here).")
 
 
 THESIS_SHARING_DIP_V = 0.75  # sec. 5.4.2, fig. 5.10a
