@@ -111,6 +111,28 @@ def test_buck_cascade_fit_of_the_lags_to_the_thesis_dip(buck):
 # -- fig. 5.10 ----------------------------------------------------------------------------
 
 
+def test_fig_5_9_candidate_explanations(buck):
+    """Both candidates of finding 4 are tried on the 0.9 V dip: the voltage-loop lags together
+    reach it at a physical 27 us voltage-sensor lag (1.7 x the preset's, regression 3 %); the
+    capacitor ESR does not (with the sensor on the terminal voltage it lowers the dip in this
+    model), so the lags are the best explanation."""
+    m = buck[1].metrics
+    assert m["best_parameter"].startswith("rig.voltage_sensor_lag") and m["best_reproduced"] == m["thesis_numbers"] == 1
+    assert m["best_value"] == pytest.approx(2.72e-5, rel=0.03)
+    assert m["best_voltage_dip_v"] == pytest.approx(0.9, rel=2e-3)
+    table = buck[1].tables["explain"].set_index("name")
+    assert "not reached" in table.error["converter.capacitor_esr"]
+
+
+def test_capacitor_esr_is_zero_by_default_and_enters_the_terminal_voltage():
+    """ESR 0 gives eq. 3.107-3.111 exactly; with ESR the terminal voltage carries ESR (i_L - i_load)."""
+    from hybriddesign import presets
+    from hybriddesign.models import dcdc
+    conv = presets.load("dcdc", "ap-d5830a")
+    assert conv.capacitor_esr == 0.0 and dcdc.buck_output_voltage(conv, 20.0, 24.0, 0.0) == 24.0
+    assert dcdc.buck_output_voltage(conv.replace(capacitor_esr=0.01), 0.0, 24.0, 20.0) == pytest.approx(23.8)
+
+
 def test_small_signal_dip_is_the_droop_of_the_converter_bank(sharing):
     """Model: each converter is a stiff voltage (eq. 4.8) behind R_o + r_d, so the 20 A step
     first drops the bus by dI (R_o + r_d) / n = 0.1325 V before the PI acts (T_e = 3.4 ms).

@@ -50,6 +50,9 @@ class ConverterParams(Params):
     limit_smoothing: float = quantity(
         "a", 0.2, gt=0, doc="width of the smooth current limit; at the limit the output is ln 2 x width low"
     )
+    capacitor_esr: float = quantity(
+        "mohm", 0.0, ge=0, doc="output capacitor series resistance (not in eq. 3.107-3.111; 0 gives them)"
+    )
 
     def _check(self) -> None:
         for side in ("input", "output"):
@@ -69,13 +72,19 @@ class ConverterParams(Params):
 def buck_rhs(p: ConverterParams, i_l: Any, v_c: Any, duty: Any, v_in: Any, i_load: Any) -> Any:
     """Averaged buck power stage ``[di_L/dt, dv_C/dt]`` (eq. 3.107-3.111, eq. 3.98).
 
-    ``L di_L/dt = D v_in - v_C - r_L i_L``, ``C dv_C/dt = i_L - i_load``: the ON/OFF
-    topologies averaged with duty ``D`` (continuous conduction). The thesis loads the
+    ``L di_L/dt = D v_in - v_o - r_L i_L``, ``C dv_C/dt = i_L - i_load``: the ON/OFF
+    topologies averaged with duty ``D`` (continuous conduction), ``v_o`` the terminal
+    voltage of :func:`buck_output_voltage` (``v_C`` without ESR). The thesis loads the
     stage with a resistor, ``i_load = v_C / R_L``, and neglects ``r_L``.
     """
-    di = (duty * v_in - v_c - p.inductor_resistance * i_l) / p.inductance
+    di = (duty * v_in - buck_output_voltage(p, i_l, v_c, i_load) - p.inductor_resistance * i_l) / p.inductance
     dv = (i_l - i_load) / p.capacitance
     return ops.vector([di, dv])
+
+
+def buck_output_voltage(p: ConverterParams, i_l: Any, v_c: Any, i_load: Any) -> Any:
+    """Terminal voltage ``v_C + ESR (i_L - i_load)`` of the output capacitor with its series resistance."""
+    return v_c + p.capacitor_esr * (i_l - i_load)
 
 
 def boost_rhs(p: ConverterParams, i_l: Any, v_c: Any, duty: Any, v_in: Any, i_load: Any) -> Any:

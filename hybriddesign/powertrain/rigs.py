@@ -91,8 +91,9 @@ def with_sensor_lags(plant: Plant, lags: Mapping[str, float]) -> Plant:
 def buck_rig_plant(converter: dcdc.ConverterParams, rig: BuckCascadeRig) -> Plant:
     """Averaged buck stage (eq. 3.107-3.111) with the PWM as a first-order lag and sensor lags.
 
-    States ``inductor_current, output_voltage, duty_applied`` and the measured
-    current and voltage; inputs ``duty`` and ``current_reference`` (the latter only
+    States ``inductor_current, output_voltage`` (``v_C``), ``duty_applied`` and the measured
+    current and voltage; output ``output_voltage`` the terminal voltage (with the capacitor ESR,
+    column ``output_voltage_output`` of a record); inputs ``duty`` and ``current_reference`` (the latter only
     carried into the record); disturbance ``load_current``.
     """
     def equations(x, u, d):
@@ -100,7 +101,9 @@ def buck_rig_plant(converter: dcdc.ConverterParams, rig: BuckCascadeRig) -> Plan
                               rig.input_voltage, d["load_current"])
         return ({"inductor_current": rates[0], "output_voltage": rates[1],
                  "duty_applied": (u["duty"] - x["duty_applied"]) / rig.pwm_lag},
-                {"inductor_current": x["inductor_current"], "output_voltage": x["output_voltage"],
+                {"inductor_current": x["inductor_current"],
+                 "output_voltage": dcdc.buck_output_voltage(converter, x["inductor_current"], x["output_voltage"],
+                                                            d["load_current"]),
                  "current_reference": u["current_reference"]})
 
     stage = assemble("buck", BUCK_STATES, ("duty", "current_reference"), ("load_current",), equations)

@@ -201,7 +201,8 @@ class Candidate:
     """An omitted parameter that could explain a thesis figure: ``role.field`` (or an option,
     role ``"options"``), its label, the SI range judged physical and why, the fit bracket, and
     ``also``: further hardware ``(role, field)`` scaled by the same factor (a joint candidate,
-    judged physical by ``role.field``; ``why`` must cover the others)."""
+    judged physical by ``role.field``; ``why`` must cover the others); ``start`` (SI), if given,
+    is the value the factor multiplies instead of the current one (for a parameter now 0)."""
 
     role: str
     field: str
@@ -210,11 +211,19 @@ class Candidate:
     why: str
     bracket: tuple[float, float] = (0.25, 16.0)
     also: tuple[tuple[str, str], ...] = ()
+    start: float | None = None
+
+
+def _started(c: Candidate, hardware: Mapping) -> dict:
+    """``hardware`` with the candidate at its ``start`` value, if it has one."""
+    if c.start is None:
+        return dict(hardware)
+    return {**hardware, c.role: dataclasses.replace(hardware[c.role], **{c.field: c.start})}
 
 
 def _candidate_run(c: Candidate, hardware: Mapping, options: pydantic.BaseModel, factor: float) -> tuple[dict, Any]:
-    """Hardware and options with the candidate (and its ``also`` fields) times ``factor``."""
-    hw, opt = _varied(hardware, options, Assumed(c.role, c.field, c.label, c.why), factor)[:2]
+    """Hardware and options with the candidate (from its ``start``, and its ``also`` fields) times ``factor``."""
+    hw, opt = _varied(_started(c, hardware), options, Assumed(c.role, c.field, c.label, c.why), factor)[:2]
     for role, field in c.also:
         hw = scaled(hw, role, field, factor)
     return hw, opt
@@ -237,7 +246,7 @@ def explain(candidates: Sequence[Candidate], hardware: Mapping, options: pydanti
     target = thesis[metric][0]
     rows = []
     for c in candidates:
-        base = getattr(options if c.role == "options" else hardware[c.role], c.field)
+        base = getattr(options if c.role == "options" else _started(c, hardware)[c.role], c.field)
         run = lambda f, c=c: (figures(*_candidate_run(c, hardware, options, f)), None)  # noqa: E731
         fitted, _ = fit(run, metric, target, c.label, c.bracket)
         row = {"parameter": c.label, "name": "+".join(f"{r}.{f}" for r, f in ((c.role, c.field), *c.also)),

@@ -116,7 +116,7 @@ def _buck_figures(result: SimResult, opt: BuckOptions) -> dict[str, float]:
 
 
 def _buck_step(frame: pd.DataFrame, opt: BuckOptions) -> dict[str, float]:
-    figures = common.step_figures(frame, "output_voltage", opt.t_step_s, recovery_band=opt.recovery_fraction,
+    figures = common.step_figures(frame, "output_voltage_output", opt.t_step_s, recovery_band=opt.recovery_fraction,
                                   settling_band=opt.settling_fraction, relative=True)
     after = frame[frame.index >= opt.t_step_s]
     return {**figures, "current_reference_max_a": float(after["current_reference"].max()),
@@ -161,11 +161,37 @@ def reproduce_buck_cascade(study: Study, ctx: RunContext) -> StudyResult:
         tables["fit"] = pd.DataFrame([fit])
         if fitted is not None:
             tables["fit_response"] = fitted.frame
+        with ctx.stage("explain"):
+            figures_of = lambda h, o: _buck_figures(run_buck_cascade(h["converter"], h["rig"], o)[0], o)  # noqa: E731
+            table, best = common.explain(BUCK_CANDIDATES, hw, opt, figures_of, "voltage_dip_v", THESIS_BUCK)
+        tables["explain"] = table
+        metrics_.update(common.best_metrics(best, tuple(THESIS_BUCK), THESIS_BUCK))
     figure = _buck_figure(result.frame, opt, fitted.frame if fitted else None, metrics_.get("fit_lag_scale"))
-    return StudyResult(metrics_, tables, {"fig_5_9": figure}, [_buck_note(metrics_, opt)])
+    notes = [_buck_note(metrics_, opt)] + ([_buck_explain_note(tables["explain"], metrics_)] if opt.fit_to_thesis else [])
+    return StudyResult(metrics_, tables, {"fig_5_9": figure}, notes)
 
 
 THESIS_BUCK_DIP_V = 0.9  # sec. 5.4.1, fig. 5.9
+# Fig. 5.9: the 0.9 V dip read off the plot (10 %); "recovery within 2.5 ms" is a bound, checked in the note.
+THESIS_BUCK = {"voltage_dip_v": (THESIS_BUCK_DIP_V, 0.10)}
+BUCK_CANDIDATES = (
+    common.Candidate("rig", "voltage_sensor_lag", "voltage-loop lags (PWM, sensors, sample time together)",
+                     (5e-6, 60e-6), "divider filter of 2.6-32 kHz; the others scale with it (rig.scaled_lags)",
+                     also=(("rig", "pwm_lag"), ("rig", "current_sensor_lag"), ("rig", "sample_time"))),
+    common.Candidate("converter", "capacitor_esr", "output capacitor ESR", (5e-3, 20e-3),
+                     "electrolytic output capacitors of a 4 mF bank: 10-20 mOhm, 5 mOhm for low-ESR parts",
+                     (0.05, 20.0), start=1e-3),
+)
+
+
+def _buck_explain_note(table: pd.DataFrame, m: Mapping) -> str:
+    """The fig. 5.9 table: both candidate explanations of the 0.9 V dip."""
+    rows = [f"{r['parameter']}: " + (r["error"] if isinstance(r.get("error"), str) else
+            f"{r['value']:.3g} SI ({'physical' if r['physical'] else 'not physical'}), dip {r['voltage_dip_v']:.3f} V, "
+            f"recovery {1e3 * r['recovery_s']:.2f} ms") for r in table.to_dict("records")]
+    return (f"Fig. 5.9 explained. Thesis: dip 0.9 V, recovery within 2.5 ms. Model with physical estimates: dip "
+            f"{m['voltage_dip_v']:.3f} V. Candidates fitted to the dip: " + "; ".join(rows) + ". "
+            + (f"Best: {m['best_parameter']} = {m['best_value']:.3g}." if "best_parameter" in m else "No candidate solved."))
 
 
 def fit_lag_scale(converter: dcdc.ConverterParams, rig: rigs.BuckCascadeRig, opt: BuckOptions,
@@ -194,7 +220,7 @@ def _buck_figure(frame: pd.DataFrame, opt: BuckOptions, fitted: pd.DataFrame | N
     runs = [(frame, "", "-")] + ([(fitted, f", lags x {scale:.2f} (fit to 0.9 V)", "--")] if fitted is not None else [])
     for f, tag, style in runs:
         t = 1e3 * f.index.to_numpy()
-        axes[0].plot(t, f["output_voltage"], ls=style, label=f"v_out{tag}")
+        axes[0].plot(t, f["output_voltage_output"], ls=style, label=f"v_out{tag}")
         axes[1].plot(t, f["inductor_current"], ls=style, label=f"i_L{tag}")
         axes[2].plot(t, f["current_reference"], ls=style, label=f"i_R{tag}")
     axes[0].axhline(opt.reference_v, color="0.6", ls=":", lw=0.8, label="v_R")
