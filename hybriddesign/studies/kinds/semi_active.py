@@ -189,8 +189,9 @@ def _buck_explain_note(table: pd.DataFrame, m: Mapping) -> str:
     rows = [f"{r['parameter']}: " + (r["error"] if isinstance(r.get("error"), str) else
             f"{r['value']:.3g} SI ({'physical' if r['physical'] else 'not physical'}), dip {r['voltage_dip_v']:.3f} V, "
             f"recovery {1e3 * r['recovery_s']:.2f} ms") for r in table.to_dict("records")]
-    return (f"Fig. 5.9 explained. Thesis: dip 0.9 V, recovery within 2.5 ms. Model with physical estimates: dip "
-            f"{m['voltage_dip_v']:.3f} V. Candidates fitted to the dip: " + "; ".join(rows) + ". "
+    model = f"dip {m['voltage_dip_v']:.3f} V" if "voltage_dip_v" in m else f"stopped ({m.get('event')})"
+    return (f"Fig. 5.9 explained. Thesis: dip 0.9 V, recovery within 2.5 ms. Model with physical estimates: {model}. "
+            "Candidates fitted to the dip: " + "; ".join(rows) + ". "
             + (f"Best: {m['best_parameter']} = {m['best_value']:.3g}." if "best_parameter" in m else "No candidate solved."))
 
 
