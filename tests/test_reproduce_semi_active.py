@@ -111,6 +111,28 @@ def test_buck_cascade_fit_of_the_lags_to_the_thesis_dip(buck):
 # -- fig. 5.10 ----------------------------------------------------------------------------
 
 
+def test_fig_5_9_candidate_explanations(buck):
+    """Both candidates of finding 4 are tried on the 0.9 V dip: the voltage-loop lags together
+    reach it at a physical 27 us voltage-sensor lag (1.7 x the preset's, regression 3 %); the
+    capacitor ESR does not (with the sensor on the terminal voltage it lowers the dip in this
+    model), so the lags are the best explanation."""
+    m = buck[1].metrics
+    assert m["best_parameter"].startswith("rig.voltage_sensor_lag") and m["best_reproduced"] == m["thesis_numbers"] == 1
+    assert m["best_value"] == pytest.approx(2.72e-5, rel=0.03)
+    assert m["best_voltage_dip_v"] == pytest.approx(0.9, rel=2e-3)
+    table = buck[1].tables["explain"].set_index("name")
+    assert "not reached" in table.error["converter.capacitor_esr"]
+
+
+def test_capacitor_esr_is_zero_by_default_and_enters_the_terminal_voltage():
+    """ESR 0 gives eq. 3.107-3.111 exactly; with ESR the terminal voltage carries ESR (i_L - i_load)."""
+    from hybriddesign import presets
+    from hybriddesign.models import dcdc
+    conv = presets.load("dcdc", "ap-d5830a")
+    assert conv.capacitor_esr == 0.0 and dcdc.buck_output_voltage(conv, 20.0, 24.0, 0.0) == 24.0
+    assert dcdc.buck_output_voltage(conv.replace(capacitor_esr=0.01), 0.0, 24.0, 20.0) == pytest.approx(23.8)
+
+
 def test_small_signal_dip_is_the_droop_of_the_converter_bank(sharing):
     """Model: each converter is a stiff voltage (eq. 4.8) behind R_o + r_d, so the 20 A step
     first drops the bus by dI (R_o + r_d) / n = 0.1325 V before the PI acts (T_e = 3.4 ms).
@@ -164,6 +186,24 @@ def test_lags_fitted_to_the_recovery_put_the_settling_near_the_thesis(sharing):
     assert m["fit_lag_scale"] == pytest.approx(4.93, rel=0.03)
     assert m["fit_lags_small_settling_s"] == pytest.approx(59.5e-3, rel=0.03)
     assert m["fit_lags_small_voltage_dip_v"] == pytest.approx(m["fit_small_voltage_dip_v"], rel=0.01)
+
+
+def test_fig_5_10a_best_explanation_is_the_filtered_reference_lag(sharing):
+    """Of the lags fitted to the 15 ms recovery, neither T_eu nor T_dc alone reaches it; both
+    together at T_eu about 10 ms (the converter's lag behind its low-pass filtered reference)
+    reproduce recovery and settling (two of the three numbers, physical). The dip stays the
+    droop (0.13 V), whatever the lags: the thesis' 0.75 V bottoms at the battery diode onset."""
+    study, result = sharing
+    m = result.metrics
+    assert m["best_parameter"] == "converter.time_constant+rig.sensor_lag"
+    assert m["best_reproduced"] == 2 and m["thesis_numbers"] == 3
+    assert m["best_value"] == pytest.approx(10e-3, rel=0.05)
+    assert m["best_small_recovery_s"] == pytest.approx(15e-3, rel=2e-3)
+    assert m["best_small_settling_s"] == pytest.approx(50e-3, rel=0.25)
+    assert m["best_small_voltage_dip_v"] == pytest.approx(m["small_voltage_dip_v"], rel=1e-6)
+    assert study.options.reference_v - study.options.battery_onset_v == pytest.approx(0.75, rel=0.1)
+    table = result.tables["explain"].set_index("name")
+    assert table.reproduced["converter.time_constant"] == 0 and table.reproduced["rig.sensor_lag"] == 0
 
 
 def test_large_signal_converters_at_their_joint_limit_and_battery_takes_the_rest(sharing):
