@@ -19,9 +19,9 @@ from hybriddesign.sizing.evaluate import (
     SizingOptions, blocks, candidate_figures, constraint_names, design, evaluate, evaluate_block, prepared_fields,
 )
 from hybriddesign.sizing.optimise import (
-    MixedIntegerResult, coarse_screen, exhaustive_search, mixed_integer_search, pareto_front, pareto_mask,
-    pareto_search, warm_started_search,
+    MixedIntegerResult, coarse_screen, exhaustive_search, mixed_integer_search, warm_started_search,
 )
+from hybriddesign.sizing.pareto import pareto_front, pareto_mask, pareto_search
 from hybriddesign.sizing.space import SizingSpace
 
 # A few real rows (KDE Direct test tables and the thesis hardware, as in the catalogue).

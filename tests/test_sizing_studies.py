@@ -14,7 +14,8 @@ from hybriddesign.models.propulsor import air_density
 from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.evaluate import SizingOptions
 from hybriddesign.sizing.headline import HeadlineDesign
-from hybriddesign.sizing.optimise import exhaustive_search, pareto_mask
+from hybriddesign.sizing.optimise import exhaustive_search
+from hybriddesign.sizing.pareto import pareto_mask
 from hybriddesign.sizing.space import SizingSpace
 from hybriddesign.studies import config as cfg
 from hybriddesign.studies.kinds import sizing as kind

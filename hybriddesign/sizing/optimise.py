@@ -43,19 +43,19 @@ OBJECTIVES: dict[str, int] = {
 _TRACE = 1e-9  # weight of the mean part in the one-hot blends
 _MARGIN = 1e-6  # slack the mixed-integer solution keeps, so it is feasible after solver tolerances
 _CORNER = 0.01  # relative width of the rounded corners of the NLP's physics (candidate_figures)
-_AXIS_FIELDS = {"payload": "payload", "fuel_mass": "fuel"}  # objectives that are choices, not figures
+AXIS_FIELDS = {"payload": "payload", "fuel_mass": "fuel"}  # objectives that are choices, not figures
 
 
-def _sense(objective: str) -> int:
+def objective_sense(objective: str) -> int:
     if objective not in OBJECTIVES:
         raise ValueError(f"objective = {objective!r}: expected one of {', '.join(OBJECTIVES)}")
     return OBJECTIVES[objective]
 
 
-def _objective(block: Block, figures: Mapping[str, np.ndarray], name: str) -> np.ndarray:
-    if name in _AXIS_FIELDS:
+def objective_values(block: Block, figures: Mapping[str, np.ndarray], name: str) -> np.ndarray:
+    if name in AXIS_FIELDS:
         shape = np.broadcast_shapes(*(np.shape(a) for a in block.values.values()))
-        return np.broadcast_to(block.values[_AXIS_FIELDS[name]], shape).reshape(-1)
+        return np.broadcast_to(block.values[AXIS_FIELDS[name]], shape).reshape(-1)
     return figures[name]
 
 
@@ -87,9 +87,9 @@ class SearchResult:
 
 def _search_block(block: Block, options: SizingOptions, objective: str, top_k: int):
     names = constraint_names(options)
-    figures, matrix = evaluate_block(block, options, figures=() if objective in _AXIS_FIELDS else (objective,))
+    figures, matrix = evaluate_block(block, options, figures=() if objective in AXIS_FIELDS else (objective,))
     feasible, failing = failure(matrix, names)
-    score = _sense(objective) * _objective(block, figures, objective)
+    score = objective_sense(objective) * objective_values(block, figures, objective)
     score = np.where(feasible & np.isfinite(score), score, -np.inf)
     k = min(top_k, score.size)
     top = np.argpartition(score, score.size - k)[score.size - k:]
@@ -115,7 +115,7 @@ def exhaustive_search(
     the rate, see ``benchmarks/sizing.py``).
     Ties in the objective are broken by the lower candidate index.
     """
-    _sense(objective)
+    objective_sense(objective)
     names = constraint_names(options)
     t0 = time.perf_counter()
     full, (space, empty) = space, _complete_rows(space, options, "")
@@ -262,7 +262,7 @@ def mixed_integer_search(
     overrides any bonmin option (``bonmin.time_limit`` for large catalogues). The
     solver's log and CasADi's NaN warnings are dropped unless ``verbose``.
     """
-    sense = _sense(objective)
+    sense = objective_sense(objective)
     if len(space.axis("payload")) != 1:
         raise ValueError(f"payload axis has {len(space.axis('payload'))} values: the mixed-integer search takes one")
     t0 = time.perf_counter()
@@ -327,7 +327,7 @@ def coarse_screen(space: SizingSpace, options: SizingOptions, objective: str = "
 
 def _value(d: Design, objective: str) -> float:
     """The objective value of a design (a figure, or the payload or fuel mass)."""
-    return float(getattr(d, objective) if objective in _AXIS_FIELDS else d.figures[objective])
+    return float(getattr(d, objective) if objective in AXIS_FIELDS else d.figures[objective])
 
 
 def warm_started_search(
@@ -357,7 +357,7 @@ def warm_started_search(
     start = coarse.best[0]
     found = mixed_integer_search(screened, options, objective, start, solver_options, verbose)
     design, status = found.design, found.status
-    sense = _sense(objective)
+    sense = objective_sense(objective)
     if design is None or not design.feasible or sense * _value(design, objective) < sense * _value(start, objective):
         design, status = start, f"{status} (coarse-search design kept: bonmin's was {'worse' if design else 'none'})"
     rows = {a.name: len(a) for a in screened.axes if a.name in (*PART_AXES, "rotors")}
@@ -402,76 +402,7 @@ def _decode(space: SizingSpace, options: SizingOptions, picks: Mapping[str, Any]
     return design(SizingSpace(tuple(axes)), options, 0)
 
 
-def pareto_mask(values: np.ndarray) -> np.ndarray:
-    """Rows of ``values`` (to be minimised column-wise) that no other row dominates.
-
-    Row ``a`` dominates ``b`` when ``a <= b`` in every column and ``a < b`` in one.
-    Rows with NaN are excluded. Duplicated rows are all kept.
-    """
-    values = np.asarray(values, dtype=float)
-    ok = ~np.isnan(values).any(axis=1)
-    keep = np.zeros(len(values), dtype=bool)
-    rows = np.flatnonzero(ok)
-    rows = rows[np.lexsort(values[rows].T[::-1])]
-    front = np.empty((0, values.shape[1]))
-    for r in rows:
-        p = values[r]
-        if not (np.all(front <= p, axis=1) & np.any(front < p, axis=1)).any():
-            keep[r] = True
-            front = np.vstack([front, p])
-    return keep
-
-
-def pareto_front(table: pd.DataFrame, objectives: Sequence[str]) -> pd.DataFrame:
-    """The non-dominated rows of ``table`` for ``objectives`` (names of :data:`OBJECTIVES`).
-
-    Only feasible rows are considered when the table has a ``feasible`` column; rows
-    with a missing objective (an unknown cost) are left out.
-    """
-    if len(objectives) < 1:
-        raise ValueError("pareto_front needs at least one objective")
-    rows = table[table["feasible"]] if "feasible" in table else table
-    values = np.column_stack([-_sense(o) * rows[o].to_numpy(dtype=float) for o in objectives])
-    return rows[pareto_mask(values)]
-
-
-def pareto_search(space: SizingSpace, options: SizingOptions, objectives: Sequence[str],
-                  chunk: int = 1 << 17) -> pd.DataFrame:
-    """Pareto front of the feasible candidates of ``space``, streamed block by block.
-
-    Returns the candidates' choices (labels) and objective values; use
-    :func:`hybriddesign.sizing.evaluate.design` on ``index`` for the full figures.
-    A feasible candidate with a missing objective (a cost, where a part has no price)
-    cannot be ranked and is left out; ``attrs`` says how many: ``feasible`` (feasible
-    candidates) and ``missing`` (objective -> feasible candidates without its value).
-    """
-    senses = np.array([_sense(o) for o in objectives], dtype=float)
-    names = constraint_names(options)
-    idx_all, val_all = [np.empty(0, dtype=np.int64)], [np.empty((0, len(objectives)))]
-    n_feasible, missing = 0, np.zeros(len(objectives), dtype=np.int64)
-    for block in blocks(space, options, chunk):
-        figures, matrix = evaluate_block(block, options, figures=[o for o in objectives if o not in _AXIS_FIELDS])
-        feasible, _ = failure(matrix, names)
-        vals = np.column_stack([_objective(block, figures, o) for o in objectives])[feasible] * -senses
-        n_feasible += len(vals)
-        missing += np.isnan(vals).sum(axis=0)
-        idx = np.flatnonzero(feasible) + block.start
-        keep = pareto_mask(vals)
-        idx_all.append(idx[keep])
-        val_all.append(vals[keep])
-    idx, vals = np.concatenate(idx_all), np.concatenate(val_all)
-    keep = pareto_mask(vals)
-    out = space.labels(idx[keep])
-    out.insert(0, "index", idx[keep])
-    for j, o in enumerate(objectives):
-        out[o] = -senses[j] * vals[keep, j]
-    out = out.sort_values(list(objectives)).reset_index(drop=True)
-    out.attrs.update(feasible=n_feasible, missing={o: int(m) for o, m in zip(objectives, missing)})
-    return out
-
-
 __all__ = [
     "OBJECTIVES", "SearchResult", "MixedIntegerResult", "exhaustive_search", "mixed_integer_search",
-    "coarse_screen", "warm_started_search",
-    "pareto_mask", "pareto_front", "pareto_search",
+    "coarse_screen", "warm_started_search", "objective_sense", "objective_values", "AXIS_FIELDS",
 ]

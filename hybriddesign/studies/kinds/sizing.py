@@ -27,7 +27,8 @@ from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.design import FIGURE_UNITS, edge_value
 from hybriddesign.sizing.evaluate import SizingOptions, prepared_fields
 from hybriddesign.sizing.headline import TABLES, catalogue_breakdown
-from hybriddesign.sizing.optimise import OBJECTIVES, exhaustive_search, pareto_search, warm_started_search
+from hybriddesign.sizing.optimise import OBJECTIVES, exhaustive_search, warm_started_search
+from hybriddesign.sizing.pareto import pareto_search
 from hybriddesign.sizing.space import PART_AXES, SizingSpace
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
 
