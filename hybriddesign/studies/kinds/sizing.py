@@ -289,8 +289,14 @@ def _tradeoff_figure(table: pd.DataFrame) -> Any:
     ax.plot(table.payload_kg, table.hybrid_endurance_min, "o-", label="hybrid (fuel burn-off)")
     ax.plot(table.payload_kg, table.battery_only_endurance_min, "s--",
             label="battery-only (same take-off mass, power-source mass as battery)")
-    ax.set_ylim(bottom=0)
-    ax.legend(loc="upper right")  # both curves fall with payload: the top right corner stays clear
+    values = table[["hybrid_endurance_min", "battery_only_endurance_min"]].to_numpy(dtype=float)
+    top = np.nanmax(values) if np.isfinite(values).any() else math.nan
+    # headroom above the highest point, so that the wide legend covers no curve (at 0 kg too)
+    if math.isfinite(top):
+        ax.set_ylim(0, 1.3 * top)
+    else:
+        ax.set_ylim(bottom=0)
+    ax.legend(loc="upper right")
     return fig
 
 
