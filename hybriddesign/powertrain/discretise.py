@@ -89,15 +89,9 @@ def rootfinder_step(plant: Plant, method: str, h: float, sym=ca.MX) -> ca.Functi
     residual = implicit_residual(plant, method, h, ca.SX)
     x, u, p, d = _symbols(plant, sym)
     dx = sym.sym("dx", len(plant.states))
-    args = sym.sym("args", x.numel() + u.numel() + p.numel() + d.numel())
-    z = ca.SX.sym("z", residual.size1_in(0))
-    flat = ca.SX.sym("flat", args.numel())
-    split = ca.vertsplit(flat, np.cumsum([0, x.numel(), u.numel(), p.numel(), d.numel()]).tolist())
-    packed = ca.Function("packed", [z, flat], [residual(z, *split)])
-    solver = ca.rootfinder("newton_step", "newton", packed, {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
-    guess = ca.vertcat(*[x + c * dx for c in stage_nodes(method)])
-    Z = solver(guess, ca.vertcat(x, u, p, d))
-    scaled = ca.norm_inf(packed(Z, ca.vertcat(x, u, p, d))) / (1.0 + ca.norm_inf(x))
+    solver = ca.rootfinder("newton_step", "newton", residual, {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
+    Z = solver(ca.vertcat(*[x + c * dx for c in stage_nodes(method)]), x, u, p, d)
+    scaled = ca.norm_inf(residual(Z, x, u, p, d)) / (1.0 + ca.norm_inf(x))
     return ca.Function(f"{plant.name}_rootfinder_step", [x, u, p, d, dx], [Z[-len(plant.states):], scaled],
                        ["x", "u", "p", "d", "dx"], ["x_next", "residual"])
 
