@@ -48,7 +48,6 @@ def test_zero_order_hold_matches_the_exact_response():
 def test_implicit_steps_converge_at_their_order(method, order):
     plant = mass_spring()
     x0 = np.array([1.0, 0.0])
-    reference = None
     errors = []
     for n in (20, 40, 80):
         step = discretise.newton_step(plant, method, 1.0 / n, 4)
@@ -59,9 +58,6 @@ def test_implicit_steps_converge_at_their_order(method, order):
             assert float(res) < 1e-12
             x, dx = x_next, x_next - x
         errors.append(x)
-    sol = ca.integrator("ref", "cvodes", {"x": ca.SX.sym("x", 2), "ode": plant.rhs(ca.SX.sym("x", 2), 0, [], 0)},
-                        0.0, 1.0, {"reltol": 1e-12, "abstol": 1e-14}) if reference else None
-    del sol
     exact = _exact(1.0)
     e = [np.max(np.abs(x - exact)) for x in errors]
     rates = [math.log2(e[i] / e[i + 1]) for i in range(2)]
