@@ -249,3 +249,50 @@ def test_a_sampled_mission_is_held_from_zero_and_bad_samples_are_named():
         harness.from_samples("s", [0.0, 0.1], [500.0, -1.0], [0.0, 0.0])
     with pytest.raises(ValueError, match="increasing"):
         harness.from_samples("s", [0.0, 0.0], [500.0, 500.0], [0.0, 0.0])
+
+
+def test_a_hover_reference_slows_to_the_longer_hover_and_keeps_its_path():
+    from hybriddesign.mission import segments as sg
+    from hybriddesign.studies.kinds.mpc import hovers_slowed, stretched
+
+    plan, step = sg.load("inspection"), 0.05
+    longer = stretched(plan, 600.0, step)
+    legs = [(s.mass_change, np.tile(np.arange(10.0)[:, None], (1, n))) for s, *_, n in sg.plan(plan, step)]
+    hover = [s.kind for s in plan.segments].index("hover")
+    n = legs[hover][1].shape[1]
+    legs[hover] = (0.0, np.vstack([np.linspace(0.0, 1.0, n)] * 3 + [np.full((3, n), 1.0 / (n * step))] * 2
+                                  + [np.zeros((1, n))]))  # a creep of 1 m over the hover at 1 / duration m/s
+    slowed = hovers_slowed(legs, plan, longer, step)
+    for k, ((_, ref), (_, new)) in enumerate(zip(legs, slowed)):
+        if k != hover:
+            assert new is ref
+    ref, new = legs[hover][1], slowed[hover][1]
+    factor = new.shape[1] / n
+    assert new.shape[1] == round(longer.segments[hover].duration / step) and factor > 2
+    assert new[0, 0] == 0.0 and new[0, -1] == pytest.approx(1.0, abs=1e-3)  # the same path, slower
+    np.testing.assert_allclose(new[3], ref[3, 0] / factor)
+    np.testing.assert_allclose(new[6], ref[6, 0] / factor**2)
+
+
+def test_the_study_flies_an_optimised_mission_and_its_constant_speed_twin():
+    from hybriddesign.studies.kinds import mpc as kind
+    from hybriddesign.studies.registry import RunContext, Study
+
+    hardware = {r: L(*p.split("/")) for r, p in kind.HARDWARE.items()}
+    opt = kind.Options(missions=[], optimised=["dash"], trajectory={"nodes": 20}, flown_duration_s=1.0,
+                       duration_s=11.0, controllers=["pid", "mpc_qp"], robustness=[], horizon=10, share_points=5,
+                       load_points=4, soc_points=4, dp_soc_points=11, jit=False, fast_layer=None)
+    m = kind.mpc_vs_pid(Study("t", "mpc_vs_pid", opt, hardware), RunContext()).metrics
+    assert m["optimised_dash_converged"] == 1.0 and m["optimised_dash_solver_status"] == "Solve_Succeeded"
+    for k in ("optimised", "constant_speed"):
+        assert m[f"{k}_dash_tracking_error_max_m"] < 2.0, k
+        for c in opt.controllers:
+            assert m[f"{k}_dash_{c}_fuel_g"] > 0, (k, c)
+    assert m["optimised_dash_flight_fuel_g"] == pytest.approx(m["optimised_dash_ocp_fuel_g"], rel=0.05)  # flies its plan
+    assert np.isfinite(m["optimised_dash_pid_equiv_fuel_saving_pct"])
+    with pytest.raises(ValueError, match="optimised"):
+        kind.Options(optimised=["nowhere"])
+    with pytest.raises(ValueError, match="trajectory.mission"):
+        kind.Options(optimised=["dash"], trajectory={"mission": "dash"})
+    with pytest.raises(ValueError, match="nodes"):
+        kind.Options(optimised=["dash"], trajectory={"nodes": 1})

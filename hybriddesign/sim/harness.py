@@ -31,7 +31,9 @@ EDGE = 0.05  # s: rise time of a tabled power step
 
 @dataclass(frozen=True)
 class Mission:
-    """A tabled mission: breakpoints of load power [W] and height [m] against time [s]."""
+    """A tabled mission: breakpoints of load power [W] and height [m] against time [s]; ``start_power`` [W] the
+    load the power unit is held at before t = 0 (None: the load at t = 0; a flown take-off's first samples
+    are a transient no steady state holds)."""
 
     name: str
     time: np.ndarray
@@ -39,10 +41,16 @@ class Mission:
     height_time: np.ndarray
     height: np.ndarray
     source: str
+    start_power: float | None = None
 
     @property
     def duration(self) -> float:
         return float(self.time[-1])
+
+    @property
+    def held_load(self) -> float:
+        """The load [W] of the power unit's steady state at the start."""
+        return float(self.load(0.0)) if self.start_power is None else self.start_power
 
     def load(self, t):
         return np.interp(t, self.time, self.power)
@@ -58,7 +66,8 @@ class Mission:
         """The first ``duration`` seconds (short runs in tests)."""
         keep = self.time < duration
         t, p = np.r_[self.time[keep], duration], np.r_[self.power[keep], self.load(duration)]
-        return Mission(self.name, t, p, np.r_[0.0, duration], self.altitude(np.r_[0.0, duration]), self.source)
+        return Mission(self.name, t, p, np.r_[0.0, duration], self.altitude(np.r_[0.0, duration]), self.source,
+                       self.start_power)
 
     def rises(self, threshold: float = 100.0) -> np.ndarray:
         """Times [s] at which the load steps up by more than ``threshold`` [W]."""
@@ -115,7 +124,8 @@ def from_segments(name: str, segments: Sequence[Sequence[float]], pulses: Mappin
     return Mission(name, time, power, edges, np.array(heights), source)
 
 
-def from_samples(name: str, time: np.ndarray, power: np.ndarray, height: np.ndarray, source: str = "") -> Mission:
+def from_samples(name: str, time: np.ndarray, power: np.ndarray, height: np.ndarray, source: str = "",
+                 start_power: float | None = None) -> Mission:
     """A mission from sampled load power [W] and height [m] at ``time`` [s] (e.g. a flown mission), held from t = 0."""
     time, power, height = (np.asarray(a, dtype=float) for a in (time, power, height))
     if time.ndim != 1 or time.size < 2 or np.any(np.diff(time) <= 0) or not power.shape == time.shape == height.shape:
@@ -125,7 +135,7 @@ def from_samples(name: str, time: np.ndarray, power: np.ndarray, height: np.ndar
         raise ValueError(f"mission {name}: power down to {power.min():.1f} W, expected >= 0 W")
     if time[0] > 0:
         time, power, height = np.r_[0.0, time], np.r_[power[0], power], np.r_[height[0], height]
-    return Mission(name, time, power, time, height, source)
+    return Mission(name, time, power, time, height, source, start_power)
 
 
 def fly(plant: Plant, x0: Mapping[str, float], laws: Sequence[Controller], mission: Mission,

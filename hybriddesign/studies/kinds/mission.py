@@ -81,13 +81,11 @@ def vehicle(h: dict, rotor_count: int, efficiency: float) -> fl.Vehicle:
     return fl.Vehicle(frame, h["propulsor"], h["engine"], efficiency)
 
 
-@register("mission", options=MissionOptions, hardware=HARDWARE)
-def mission(study: Study, ctx: RunContext) -> StudyResult:
-    """Mission trajectory and power split optimised together, flown by the 6-DOF model, against constant speed."""
-    opt: MissionOptions = study.options
-    hardware = in_air(study.hardware, opt.altitude_m, opt.temperature_offset_k)
+def optimum(hardware: dict, opt: MissionOptions, plan: sg.Mission, ctx: RunContext
+            ) -> tuple[fl.Vehicle, tr.Trajectory, fc.FlightCascade]:
+    """The vehicle, the optimal trajectory of ``plan`` under ``opt`` (``hardware`` already :func:`in_air`)
+    and the flight cascade that flies it (its tilt authority ``controller_tilt_margin_deg`` above the plan's)."""
     v = vehicle(hardware, opt.rotor_count, opt.conversion_efficiency)
-    plan = sg.load(opt.mission)
     limits = tr.Limits(opt.max_speed_m_s, opt.max_climb_m_s, math.radians(opt.max_tilt_deg), opt.thrust_to_weight,
                        generator_limit(hardware, opt.conversion_efficiency), opt.battery_power_w, opt.charge_power_w,
                        opt.soc_window, opt.soc_final)
@@ -98,6 +96,16 @@ def mission(study: Study, ctx: RunContext) -> StudyResult:
                            degree=opt.degree, model=opt.model)
     cascade = fc.design_cascade(v.airframe, v.rotor_lag, opt.step_s,
                                 max_tilt=math.radians(opt.max_tilt_deg + opt.controller_tilt_margin_deg))
+    return v, best, cascade
+
+
+@register("mission", options=MissionOptions, hardware=HARDWARE)
+def mission(study: Study, ctx: RunContext) -> StudyResult:
+    """Mission trajectory and power split optimised together, flown by the 6-DOF model, against constant speed."""
+    opt: MissionOptions = study.options
+    hardware = in_air(study.hardware, opt.altitude_m, opt.temperature_offset_k)
+    plan = sg.load(opt.mission)
+    v, best, cascade = optimum(hardware, opt, plan, ctx)
     with ctx.stage("6-DOF flights"):
         flown = sg.fly_references(v, tr.references(best, plan, opt.step_s), plan.wind, opt.step_s, cascade)
         baseline = sg.fly_mission(v, plan, cascade, opt.step_s)

@@ -33,12 +33,14 @@ from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
 from hybriddesign.control.mpc.objective import Objective
 from hybriddesign.control.rules import PowerFollower, Schedule
-from hybriddesign.mission import flight as fl, segments as sg
+from hybriddesign.mission import flight as fl, segments as sg, trajectory as tr
 from hybriddesign.models import battery as bat
+from hybriddesign.models.constants import GRAVITY
 from hybriddesign.powertrain import topologies
 from hybriddesign.report.plots import new_figure
 from hybriddesign.sim import harness
 from hybriddesign.studies import bus_layer, common
+from hybriddesign.studies.kinds import mission as mk
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
 
 HARDWARE = {"engine": "engine/zenoah-g320rc", "generator": "generator/maytech-mto6374-170",
@@ -61,6 +63,10 @@ class Options(pydantic.BaseModel):
     missions: list[str] = pydantic.Field(["pulsed", "inspection", "mixed"], description="tabled load profiles")
     flown: list[str] = pydantic.Field([], description="missions of hybriddesign/data/missions flown by the 6-DOF model")
     flown_duration_s: float = pydantic.Field(1200.0, gt=0, description="a flown mission's hovers stretched to this length")
+    optimised: list[str] = pydantic.Field(
+        [], description="missions of hybriddesign/data/missions optimised with the power split (the mission kind's OCP), "
+                        "flown by the 6-DOF model beside the same waypoints at constant speed")
+    trajectory: dict = pydantic.Field({}, description="options of the optimised missions' OCP (the mission kind's)")
     conversion_efficiency: float = pydantic.Field(0.75, gt=0, le=1, description="shaft to bus, for the flight's fuel")
     duration_s: float | None = pydantic.Field(None, gt=10, description="cut every mission to this length (tests)")
     controllers: list[Name] = pydantic.Field(list(CONTROLLERS), min_length=1)
@@ -90,14 +96,23 @@ class Options(pydantic.BaseModel):
         unknown = [m for m in self.missions if not (harness.PROFILES / f"{m}.toml").is_file()]
         if unknown:
             raise ValueError(f"missions {unknown}: no such load profile in hybriddesign/data/load_profiles")
-        unknown = [m for m in self.flown if not (sg.MISSIONS / f"{m}.toml").is_file()]
-        if unknown:
-            raise ValueError(f"flown {unknown}: no such mission in hybriddesign/data/missions")
-        if not self.missions + self.flown:
-            raise ValueError("missions = [] and flown = []: expected at least one mission")
+        for field in ("flown", "optimised"):
+            unknown = [m for m in getattr(self, field) if not (sg.MISSIONS / f"{m}.toml").is_file()]
+            if unknown:
+                raise ValueError(f"{field} {unknown}: no such mission in hybriddesign/data/missions")
+        if "mission" in self.trajectory:
+            raise ValueError("trajectory.mission: expected none, the missions are named by optimised")
+        self.trajectory_options("")
+        if not self.missions + self.flown + self.optimised:
+            raise ValueError("missions = [], flown = [] and optimised = []: expected at least one mission")
         if self.bus_min_v >= self.bus_max_v:
             raise ValueError(f"bus_min_v = {self.bus_min_v} V, expected below bus_max_v = {self.bus_max_v} V")
         return self
+
+    def trajectory_options(self, mission: str) -> mk.MissionOptions:
+        """The OCP options of the optimised ``mission``: ``trajectory`` over this study's SoC and efficiency."""
+        return mk.MissionOptions(**{"soc0": self.soc0, "conversion_efficiency": self.conversion_efficiency,
+                                    **self.trajectory, "mission": mission})
 
 
 def stretched(plan: sg.Mission, duration: float, step: float) -> sg.Mission:
@@ -119,11 +134,65 @@ def flown_mission(hardware, opt: Options, name: str, step: float = 0.005, window
     flown by the 6-DOF closed loop; its bus power in ``window`` means (braking clipped to 0 W) and its height."""
     plan = stretched(sg.load(name), opt.flown_duration_s + window, step)
     vehicle = fl.Vehicle(hardware["airframe"], hardware["propulsor"], hardware["engine"], opt.conversion_efficiency)
-    flown = sg.fly_mission(vehicle, plan, step=step)
+    return _sampled(f"flown_{name}", sg.fly_mission(vehicle, plan, step=step), window,
+                    f"hybriddesign/data/missions/{name}.toml flown by the 6-DOF model")
+
+
+def _sampled(name: str, flown: sg.FlownMission, window: float, source: str,
+             start_power: float | None = None) -> harness.Mission:
+    """A flown mission's bus power in ``window`` means (braking clipped to 0 W) and its height as a harness mission."""
     load = flown.load_power(window)
     height = np.interp(load["time_s"], flown.series["time_s"], -flown.series["z_m"])
-    return harness.from_samples(f"flown_{name}", load["time_s"], load["power_w"], height,
-                                f"hybriddesign/data/missions/{name}.toml flown by the 6-DOF model")
+    return harness.from_samples(name, load["time_s"], load["power_w"], height, source, start_power)
+
+
+def hovers_slowed(legs: list, plan: sg.Mission, longer: sg.Mission, step: float) -> list:
+    """The references ``legs`` of ``plan`` (:func:`trajectory.references`) with each hover leg slowed in time to
+    last as long as in ``longer`` (the same segments, hovers longer): positions resampled, speeds and
+    accelerations scaled by the time factor and its square."""
+    out = []
+    for (mass_change, ref), short, long in zip(legs, plan.segments, longer.segments):
+        n = max(1, round(long.duration / step))
+        if short.kind != "hover" or n <= ref.shape[1]:
+            out.append((mass_change, ref))
+            continue
+        factor = n / ref.shape[1]
+        slow = np.array([np.interp(np.arange(n) / factor, np.arange(ref.shape[1]), row) for row in ref])
+        slow[3:6] /= factor
+        slow[6:9] /= factor**2
+        out.append((mass_change, slow))
+    return out
+
+
+def optimised_missions(hardware, opt: Options, name: str, ctx: RunContext, window: float = 0.1
+                       ) -> tuple[dict[str, harness.Mission], dict[str, float]]:
+    """Mission ``name`` optimised with the power split (:func:`mission.optimum`) and flown by the 6-DOF model as
+    ``optimised_<name>``, and its waypoints at the mission's constant speeds flown by the same vehicle and
+    cascade as ``constant_speed_<name>``; both with the same hovers, stretched so that the shorter flight lasts
+    ``opt.flown_duration_s``; the power unit starts at the steady state of the hover power (the optimum's take-off
+    draws up to 2.7 kW, more than the unit holds). With the figures of the OCP and the flights (no missions if the
+    OCP fails)."""
+    topt = opt.trajectory_options(name)
+    h, plan, step = mk.in_air(hardware, topt.altitude_m, topt.temperature_offset_k), sg.load(name), topt.step_s
+    v, best, cascade = mk.optimum(h, topt, plan, ctx)
+    figures = {f"optimised_{name}_{k}": value for k, value in (
+        ("converged", float(best.success)), ("solver_status", best.status), ("solve_time_s", best.solve_s),
+        ("ocp_fuel_g", 1e3 * best.states["fuel"][-1]))}
+    if not best.success:
+        return {}, figures
+    shorter = max(0.0, step * sum(n for *_, n in sg.plan(plan, step)) - float(best.time[-1]))
+    longer = stretched(plan, opt.flown_duration_s + window + shorter, step)
+    flights = {"optimised": sg.fly_references(v, hovers_slowed(tr.references(best, plan, step), plan, longer, step),
+                                              plan.wind, step, cascade),
+               "constant_speed": sg.fly_mission(v, longer, cascade, step)}
+    source = f"hybriddesign/data/missions/{name}.toml flown by the 6-DOF model"
+    hover = float(fl.thrust_power(v, v.airframe.mass * GRAVITY))
+    missions = {f"{k}_{name}": _sampled(f"{k}_{name}", f, window, f"{source} ({k.replace('_', ' ')})", hover)
+                for k, f in flights.items()}
+    for k, f in flights.items():
+        figures.update({f"{k}_{name}_tracking_error_max_m": f.tracking_error, f"{k}_{name}_flight_fuel_g": 1e3 * f.fuel,
+                        f"{k}_{name}_duration_s": missions[f"{k}_{name}"].duration})
+    return missions, figures
 
 
 def _objective(hardware, opt: Options) -> Objective:
@@ -184,7 +253,7 @@ def _limits(hardware, objective: Objective) -> dict:
 
 def _run(name, hardware, opt, model, objective, mission, topo, error=0.0):
     """One controller through one mission on the full plant ``topo`` (the study's hardware or off it)."""
-    start = loops.held_point(topo, opt.pid_reference_v, {"load_power": float(mission.load(0.0))}, opt.soc0)
+    start = loops.held_point(topo, opt.pid_reference_v, {"load_power": mission.held_load}, opt.soc0)
     laws, timed = _laws(name, hardware, model, objective, opt, mission, start, error)
     run = harness.fly(topo.plant, start.states, laws, mission,
                       {**start.inputs, **({"bus_reference": opt.pid_reference_v} if len(laws) > 1 else {})})
@@ -206,6 +275,13 @@ def mpc_vs_pid(study: Study, ctx: RunContext) -> StudyResult:
     missions = {m: harness.load_mission(m) for m in opt.missions}
     with ctx.stage("6-DOF flights"):
         missions.update({f"flown_{m}": flown_mission(hardware, opt, m) for m in opt.flown})
+    flights = {}
+    for m in opt.optimised:
+        optimised, figures = optimised_missions(hardware, opt, m, ctx)
+        missions.update(optimised)
+        flights.update(figures)
+    if not missions:
+        raise RuntimeError(f"no mission to fly: every trajectory OCP failed ({flights})")
     if opt.duration_s:
         missions = {m: v.shortened(min(opt.duration_s, v.duration)) for m, v in missions.items()}
     rows, runs = [], {}
@@ -220,7 +296,7 @@ def mpc_vs_pid(study: Study, ctx: RunContext) -> StudyResult:
     table = pd.DataFrame(rows)
     main = MAIN if MAIN in missions else next(iter(missions))
     _, grid_error = dp.grid_error(*_dp_problem(model, objective, opt, missions[main].forecast(), missions[main]))
-    metrics = {**_metrics(table), "dp_grid_error_g": 1e3 * grid_error,
+    metrics = {**_metrics(table), **flights, **_savings(table, opt), "dp_grid_error_g": 1e3 * grid_error,
                **{f"model_fit_error_{k}": v for k, v in model.fit_error.items()}}
     figures = _figures(runs, missions, hardware, opt)
     if opt.fast_layer is not None:
@@ -228,7 +304,8 @@ def mpc_vs_pid(study: Study, ctx: RunContext) -> StudyResult:
             fast, fast_figures = bus_layer.fast_layer_comparison(opt.fast_layer)
         metrics.update(fast)
         figures.update(dict(fast_figures))
-    return StudyResult(metrics=metrics, tables={"comparison": table}, figures=figures, notes=[_note(table, opt, 1e3 * grid_error)])
+    notes = [_note(table, opt, 1e3 * grid_error)] + ([_optimised_note(metrics, opt)] if opt.optimised else [])
+    return StudyResult(metrics=metrics, tables={"comparison": table}, figures=figures, notes=notes)
 
 
 def _pairs(missions, opt):
@@ -267,8 +344,47 @@ def _metrics(table: pd.DataFrame) -> dict:
     return out
 
 
+def _savings(table: pd.DataFrame, opt: Options) -> dict:
+    """``optimised_<m>_<c>_equiv_fuel_saving_pct``: the SoC-corrected fuel the optimised flight of ``m`` saves
+    under controller ``c`` against the constant-speed flight of the same waypoints."""
+    nominal = table[table["case"] == "nominal"].set_index(["mission", "controller"])["equiv_fuel_g"]
+    return {f"optimised_{m}_{c}_equiv_fuel_saving_pct": 100.0 * (1.0 - nominal[f"optimised_{m}", c]
+                                                                 / nominal[f"constant_speed_{m}", c])
+            for m in opt.optimised for c in opt.controllers if (f"optimised_{m}", c) in nominal.index}
+
+
+def _optimised_note(m: dict, opt: Options) -> str:
+    lines = ["Optimised missions: trajectory and power split optimised (the mission kind's OCP, options "
+             f"{opt.trajectory or 'default'}) on the mission as filed, then flown by the 6-DOF model with its hovers "
+             "slowed in time to the stretched length; the constant-speed flight of the same waypoints is flown by "
+             "the same vehicle and cascade with the same hovers. The flights' bus loads then go through every "
+             "energy manager above (the OCP's own power split is not used).", "",
+             "| mission | OCP | OCP fuel g | flight | duration s | tracking error m | 6-DOF fuel g |", "|---|---|---|---|---|---|---|"]
+    for name in opt.optimised:
+        head = f"| {name} | {m[f'optimised_{name}_solver_status']} | {m[f'optimised_{name}_ocp_fuel_g']:.1f} |"
+        for k in ("optimised", "constant_speed"):
+            if f"{k}_{name}_duration_s" in m:
+                lines.append(f"{head} {k.replace('_', ' ')} | {m[f'{k}_{name}_duration_s']:.0f} | "
+                             f"{m[f'{k}_{name}_tracking_error_max_m']:.2f} | {m[f'{k}_{name}_flight_fuel_g']:.1f} |")
+    for name in opt.optimised:
+        savings = [f"{c} {m[key]:+.1f} %" for c in opt.controllers
+                   if (key := f"optimised_{name}_{c}_equiv_fuel_saving_pct") in m]
+        lines += ["", f"Mission {name}: SoC-corrected fuel saved by the optimised flight against the constant-speed "
+                      f"one, per energy manager: {', '.join(savings) or 'none (the OCP failed)'}."]
+    return "\n".join(lines)
+
+
 def _figures(runs, missions, hardware, opt) -> dict:
     figures = {}
+    for name in opt.optimised:
+        if f"optimised_{name}" in missions:
+            fig, ax = new_figure(f"Bus load of mission {name}: optimised and constant-speed flights", "time [s]",
+                                 "bus power [W]")
+            for k in ("constant_speed", "optimised"):
+                mission = missions[f"{k}_{name}"]
+                ax.plot(mission.time, mission.power, lw=0.6, label=k.replace("_", " "))
+            ax.legend()
+            figures[f"load_{name}"] = fig
     for m in missions:
         fig, axes = new_figure(f"Mission {m}: controllers on the full passive plant", "time [s]", nrows=4, sharex=True,
                                size_in=(8, 9))
