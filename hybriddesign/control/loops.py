@@ -297,23 +297,25 @@ def load_sharing_design(converter: dcdc.ConverterParams, bus: BusParams, rig: ri
     return load_sharing_pi(process, ratios)
 
 
-def load_sharing_controller(design: do.Design, rig: rigs.LoadSharingRig, n: int, v_ref: float,
+def load_sharing_controller(design: do.Design, rig: rigs.LoadSharingRig, n: int, v_ref: float | str,
                             start_reference: float) -> TracedLaw:
     """The PI on the measured bus voltage writing one voltage reference to all ``n`` converters.
 
+    ``v_ref`` is a number or the name of a set-point channel (an energy manager's bus reference).
     Output limited to the rig's ``[reference_min, reference_max]``; the integrator
     starts at ``start_reference`` (bumpless start from a steady state).
     """
     gains = PIDGains.from_design(design, u_min=rig.reference_min, u_max=rig.reference_max)
     ts = rig.sample_time
+    target = (lambda signals: signals[1]) if isinstance(v_ref, str) else (lambda signals: v_ref)
 
     def update(state, signals):
-        u, nxt = pid_law(gains, ts, state, v_ref, signals[0])
+        u, nxt = pid_law(gains, ts, state, target(signals), signals[0])
         return [u] * n, list(nxt)
 
-    return TracedLaw("load_sharing", ts, ("bus_voltage_measured",),
+    return TracedLaw("load_sharing", ts, ("bus_voltage_measured", *([v_ref] if isinstance(v_ref, str) else [])),
                       tuple(f"converter_ref_{k}" for k in range(1, n + 1)), 3, update,
-                      lambda signals: [start_reference, 0.0, v_ref - signals[0]])
+                      lambda signals: [start_reference, 0.0, target(signals) - signals[0]])
 
 
 # --- multirotor rate and attitude (sec. 5.5) -------------------------------------------

@@ -140,11 +140,12 @@ def from_samples(name: str, time: np.ndarray, power: np.ndarray, height: np.ndar
 
 def fly(plant: Plant, x0: Mapping[str, float], laws: Sequence[Controller], mission: Mission,
         u0: Mapping[str, float], parameters: Mapping[str, float] | None = None, step: float = 1e-2,
-        newton_iterations: int = 8) -> SimResult:
+        newton_iterations: int = 8, limits: Mapping[str, tuple[float, float]] | None = None) -> SimResult:
     """The full plant under ``laws`` through ``mission`` (backward Euler, unrolled Newton iterations;
-    4 left one step of a 20-min mission unconverged)."""
+    4 left one step of a 20-min mission unconverged); leaving a validity range of ``limits`` ends the run."""
     return simulate(plant, x0, laws, {"load_power": mission.load}, mission.duration, step=step,
-                    method="backward_euler", newton_iterations=newton_iterations, u0=u0, parameters=parameters)
+                    method="backward_euler", newton_iterations=newton_iterations, u0=u0, parameters=parameters,
+                    limits=limits)
 
 
 def score(run: SimResult, mission: Mission, law: str | None, soc_value: float, soc0: float, nominal_voltage: float,

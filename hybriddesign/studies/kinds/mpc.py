@@ -129,11 +129,13 @@ def stretched(plan: sg.Mission, duration: float, step: float) -> sg.Mission:
                                         for s in plan.segments))
 
 
-def flown_mission(hardware, opt: Options, name: str, step: float = 0.005, window: float = 0.1) -> harness.Mission:
-    """Mission ``name`` (its hovers stretched to ``opt.flown_duration_s``, plus the ``window`` the averaging loses)
-    flown by the 6-DOF closed loop; its bus power in ``window`` means (braking clipped to 0 W) and its height."""
-    plan = stretched(sg.load(name), opt.flown_duration_s + window, step)
-    vehicle = fl.Vehicle(hardware["airframe"], hardware["propulsor"], hardware["engine"], opt.conversion_efficiency)
+def flown_mission(hardware, name: str, duration: float, efficiency: float, step: float = 0.005,
+                  window: float = 0.1) -> harness.Mission:
+    """Mission ``name`` (its hovers stretched to ``duration`` [s], plus the ``window`` the averaging loses) flown by
+    the 6-DOF closed loop (generator-rectifier ``efficiency`` for its fuel); its bus power in ``window`` means
+    (braking clipped to 0 W) and its height."""
+    plan = stretched(sg.load(name), duration + window, step)
+    vehicle = fl.Vehicle(hardware["airframe"], hardware["propulsor"], hardware["engine"], efficiency)
     return _sampled(f"flown_{name}", sg.fly_mission(vehicle, plan, step=step), window,
                     f"hybriddesign/data/missions/{name}.toml flown by the 6-DOF model")
 
@@ -205,13 +207,14 @@ def _topology(hardware) -> topologies.Topology:
     return topologies.passive(*(hardware[r] for r in ("engine", "generator", "rectifier", "battery", "bus")))
 
 
-def _bus_pid(hardware, start, reference):
+def _bus_pid(hardware, start, reference, measurement: str = "bus_voltage"):
     """The thesis' bus loop (sec. 5.3): damping-optimum PID (numeric design, ratios 0.5) at 10 ms on the
-    throttle, its reference a number or the energy manager's ``bus_reference``."""
+    throttle, its reference a number or the energy manager's ``bus_reference``; ``measurement`` the voltage
+    of ``hardware["bus"]`` it holds (the semi-active unit's rectifier side: ``input_voltage``)."""
     period = 0.01
     process = loops.bus_process(hardware, start, loops.bus_loop_lags(period, 0.0, "numeric_pid"))
     gains = loops.bus_gains(loops.bus_voltage_design(process, "numeric_pid", 0.5), period)
-    return pid_controller("bus_voltage_pid", gains, period, "bus_voltage", "throttle_cmd", reference,
+    return pid_controller("bus_voltage_pid", gains, period, measurement, "throttle_cmd", reference,
                           integral=start.inputs["throttle_cmd"])
 
 
@@ -274,7 +277,8 @@ def mpc_vs_pid(study: Study, ctx: RunContext) -> StudyResult:
         model = QuasiStaticModel.build(topo, hardware, grid, opt.sample_s, opt.jit)
     missions = {m: harness.load_mission(m) for m in opt.missions}
     with ctx.stage("6-DOF flights"):
-        missions.update({f"flown_{m}": flown_mission(hardware, opt, m) for m in opt.flown})
+        missions.update({f"flown_{m}": flown_mission(hardware, m, opt.flown_duration_s, opt.conversion_efficiency)
+                         for m in opt.flown})
     flights = {}
     for m in opt.optimised:
         optimised, figures = optimised_missions(hardware, opt, m, ctx)
