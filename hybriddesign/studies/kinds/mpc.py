@@ -184,9 +184,10 @@ def optimised_missions(hardware, opt: Options, name: str, ctx: RunContext, windo
         return {}, figures
     shorter = max(0.0, step * sum(n for *_, n in sg.plan(plan, step)) - float(best.time[-1]))
     longer = stretched(plan, opt.flown_duration_s + window + shorter, step)
-    flights = {"optimised": sg.fly_references(v, hovers_slowed(tr.references(best, plan, step), plan, longer, step),
-                                              plan.wind, step, cascade),
-               "constant_speed": sg.fly_mission(v, longer, cascade, step)}
+    with ctx.stage("6-DOF flights"):
+        flights = {"optimised": sg.fly_references(v, hovers_slowed(tr.references(best, plan, step), plan, longer, step),
+                                                  plan.wind, step, cascade),
+                   "constant_speed": sg.fly_mission(v, longer, cascade, step)}
     source = f"hybriddesign/data/missions/{name}.toml flown by the 6-DOF model"
     hover = float(fl.thrust_power(v, v.airframe.mass * GRAVITY))
     missions = {f"{k}_{name}": _sampled(f"{k}_{name}", f, window, f"{source} ({k.replace('_', ' ')})", hover)
@@ -363,7 +364,8 @@ def _optimised_note(m: dict, opt: Options) -> str:
              "slowed in time to the stretched length; the constant-speed flight of the same waypoints is flown by "
              "the same vehicle and cascade with the same hovers. The flights' bus loads then go through every "
              "energy manager above (the OCP's own power split is not used).", "",
-             "| mission | OCP | OCP fuel g | flight | duration s | tracking error m | 6-DOF fuel g |", "|---|---|---|---|---|---|---|"]
+             "| mission | OCP | OCP fuel g (hovers as filed) | flight | duration s | tracking error m | 6-DOF fuel g |",
+             "|---|---|---|---|---|---|---|"]
     for name in opt.optimised:
         head = f"| {name} | {m[f'optimised_{name}_solver_status']} | {m[f'optimised_{name}_ocp_fuel_g']:.1f} |"
         for k in ("optimised", "constant_speed"):
