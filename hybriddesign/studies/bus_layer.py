@@ -36,7 +36,7 @@ import pydantic
 
 from hybriddesign import presets
 from hybriddesign.control import loops
-from hybriddesign.control.mpc.bus import BusMPC, BusWeights, HostPID, schedule_points
+from hybriddesign.control.mpc.bus import BusMPC, BusWeights, HostPID, Measurement, schedule_points
 from hybriddesign.powertrain import plant as plant_mod
 from hybriddesign.powertrain.topologies import Topology
 from hybriddesign.report.plots import axis_label, new_figure
@@ -77,6 +77,8 @@ class FastLayerOptions(pydantic.BaseModel):
     forecast_error_s: float = pydantic.Field(0.0, ge=-1, le=1, description=(
         "timing error of the MPC's forecast: it expects each edge this much later (negative: earlier)"))
     no_preview: bool = pydantic.Field(True, description="also run the MPC without the forecast (fast_mpc_nopreview_*)")
+    exact_state: bool = pydantic.Field(True, description=(
+        "also run the MPC on the exact plant states (fast_mpc_exact_*, an upper bound)"))
 
 
 def pulses(opt: FastLayerOptions) -> tuple[Signal, list[float], float]:
@@ -118,7 +120,8 @@ def edge_figures(run: SimResult, edges: list[float], levels: list[float], t_end:
         recovery.append(metrics.recovery_time(window, "bus_voltage", t0, level, band)["recovery_s"])
         settling.append(metrics.settling_time(window, "bus_voltage", t0, level, band)["settling_s"])
     worst = lambda xs: math.nan if any(map(math.isnan, xs)) else max(xs)  # noqa: E731
-    return {"worst_dip_v": float(reference - f.bus_voltage[f.index >= edges[0]].min()),
+    after = f.bus_voltage[f.index >= edges[0]]
+    return {"worst_dip_v": float(reference - after.min()), "overshoot_v": float(after.max() - reference),
             "recovery_s": worst(recovery), "settling_s": worst(settling),
             "effort": float(np.abs(np.diff(f.throttle_cmd.to_numpy())).sum())}
 
@@ -159,11 +162,15 @@ def fast_layer_comparison(options: Any) -> tuple[dict[str, float], list]:
     throttle0 = start.inputs["throttle_cmd"]
     pid = lambda: loops.bus_controller(gains, opt.period_s, opt.sensor_lag_s, opt.reference_v, throttle0)  # noqa: E731
     weights = BusWeights(opt.reference_v, *opt.band_v, effort=opt.effort_weight, slack=opt.slack_weight)
-    laws = {"pid": HostPID(pid()).host_law(),
-            "mpc": BusMPC(topo.plant, points, opt.period_s, opt.horizon, weights, pid(),
-                          forecast=lambda t: load(np.asarray(t) - opt.forecast_error_s)).host_law()}
+    sensor = Measurement(opt.sensor_lag_s)
+    mpc = lambda forecast, measurement: BusMPC(topo.plant, points, opt.period_s, opt.horizon, weights,  # noqa: E731
+                                               pid(), forecast=forecast, measurement=measurement).host_law()
+    preview = lambda t: load(np.asarray(t) - opt.forecast_error_s)  # noqa: E731
+    laws = {"pid": HostPID(pid()).host_law(), "mpc": mpc(preview, sensor)}
+    if opt.exact_state:
+        laws["mpc_exact"] = mpc(preview, None)
     if opt.no_preview:
-        laws["mpc_nopreview"] = BusMPC(topo.plant, points, opt.period_s, opt.horizon, weights, pid()).host_law()
+        laws["mpc_nopreview"] = mpc(None, sensor)
     out, runs = {}, {}
     for name, law in laws.items():
         run = simulate(topo.plant, start.states, [law], {"load_power": load}, t_end, step=opt.step_s,

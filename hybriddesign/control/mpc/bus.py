@@ -79,6 +79,12 @@ class HostPID:
         self.state = [float(v) for v in nxt]
         return [float(u) for u in outputs], {}
 
+    @property
+    def sensed(self) -> float:
+        """The bus voltage behind the sensor lag: the first state of
+        :func:`hybriddesign.control.loops.bus_controller`, after the last call."""
+        return self.state[0]
+
     def host_law(self) -> HostLaw:
         return HostLaw(self.law.name, self.law.period, self.law.reads, self.law.writes, self)
 
@@ -142,9 +148,106 @@ class LocalModel:
         return x - self.x - predicted
 
 
+@dataclass(frozen=True)
+class Measurement:
+    """What the measured bus MPC reads, and the noise of its Kalman filter (standard deviations per sample).
+
+    The bus voltage through the PID's own sensor lag ``sensor_lag`` [s] (its filtered value,
+    :func:`hybriddesign.control.loops.bus_controller`), the engine speed, the SoC (the battery
+    management's figure) and the load power. Two random-walk disturbances make the prediction
+    offset-free: a load error (W) on the bus and a speed-rate error (rad/s per sample) on the shaft.
+    """
+
+    sensor_lag: float
+    voltage_sd: float = 0.01
+    speed_sd: float = 1.0
+    soc_sd: float = 1e-4
+    state_sd: float = 1e-3
+    load_error_sd: float = 20.0
+    speed_error_sd: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("voltage_sd", "speed_sd", "soc_sd", "state_sd", "load_error_sd", "speed_error_sd"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"bus MPC measurement: {name} = {getattr(self, name)!r}, expected > 0")
+        if not self.sensor_lag >= 0:
+            raise ValueError(f"bus MPC measurement: sensor_lag = {self.sensor_lag!r} s, expected >= 0")
+
+
+MEASURED = ("speed_rpm", "soc")  # outputs read directly; the bus voltage only through the sensor lag
+
+
+def steady_gain(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray, iterations: int = 60,
+                tol: float = 1e-12) -> np.ndarray:
+    """The Kalman filter's steady measurement-update gain ``P C' (C P C' + R)^-1``, ``P`` the prior
+    covariance from the filter Riccati equation solved by doubling (each iteration doubles the horizon
+    of the recursion; robust where a blocked battery leaves modes no measurement sees)."""
+    a, g, h = A.T, C.T @ np.linalg.solve(R, C), Q
+    eye = np.eye(A.shape[0])
+    for _ in range(iterations):
+        inv = np.linalg.inv(eye + g @ h)
+        a, g, h_next = a @ inv @ a, g + a @ inv @ g @ a.T, h + a.T @ h @ inv @ a
+        if np.max(np.abs(h_next - h)) <= tol * np.max(np.abs(h_next)):
+            return h_next @ C.T @ np.linalg.inv(C @ h_next @ C.T + R)
+        h = h_next
+    raise RuntimeError(f"bus MPC: the Kalman covariance did not converge in {iterations} doubling steps")
+
+
+class KalmanFilter:
+    """Steady-state Kalman filter on one local model, augmented with the sensor and two disturbances.
+
+    State ``z = [x, e, s]``: the plant's, the disturbances ``e`` (entering as ``w = Bd e``, the
+    state disturbance the condensed prediction holds over the horizon) and the sensed voltage
+    ``s_k = (1 - a) s_k-1 + a v_k`` with ``a = T / (T_s + T)``, the PID's backward-Euler lag.
+    Measured ``y = [s, speed_rpm, soc]``. Deviations about the model's point; the filter keeps
+    the estimate in absolute values so that the MPC may switch models between samples.
+    """
+
+    def __init__(self, plant: Plant, model: LocalModel, period: float, measurement: Measurement) -> None:
+        lin, nx = model.lin, model.lin.A.shape[0]
+        a = period / (measurement.sensor_lag + period)
+        bd = np.zeros((nx, 2))
+        bd[:, 0] = model.e
+        bd[plant.index("states", "speed"), 1] = 1.0
+        v = plant.index("outputs", "bus_voltage")
+        c_v, d_v, f_v = lin.C[v], lin.D[v, plant.index("inputs", "throttle_cmd")], lin.F[v]
+        rows = [plant.index("outputs", n) for n in MEASURED]
+        self.bd, self.a = bd, a
+        self.Az = np.block([[lin.A, bd, np.zeros((nx, 1))], [np.zeros((2, nx)), np.eye(2), np.zeros((2, 1))],
+                            [(a * c_v @ lin.A)[None], (a * c_v @ bd)[None], np.array([[1.0 - a]])]])
+        self.Bz = np.r_[model.b, 0.0, 0.0, a * (c_v @ model.b + d_v)]
+        self.Ez = np.r_[model.e, 0.0, 0.0, a * (c_v @ model.e + f_v[plant.index("disturbances", "load_power")])]
+        self.Cz = np.zeros((1 + len(rows), nx + 3))
+        self.Cz[0, -1] = 1.0
+        self.Cz[1:, :nx] = lin.C[rows]
+        m = measurement
+        q = np.r_[m.state_sd * plant.scale("states"), m.load_error_sd, m.speed_error_sd, 0.0] ** 2
+        r = np.array([m.voltage_sd, m.speed_sd * 30.0 / np.pi, m.soc_sd]) ** 2
+        self.gain = steady_gain(self.Az, self.Cz, np.diag(q), np.diag(r))
+        self.z0 = np.r_[model.x, 0.0, 0.0, model.y]
+        self.y0 = np.r_[model.y, [lin.point.outputs[n] for n in MEASURED]]
+        self.model, self.nx = model, nx
+
+    def initial(self, y: np.ndarray) -> np.ndarray:
+        """The first estimate: the model's point corrected by the first measurement ``y``."""
+        return self.z0 + self.gain @ (y - self.y0)
+
+    def split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The plant state and the state disturbance ``w = Bd e`` of an estimate."""
+        return z[:self.nx], self.bd @ z[self.nx:self.nx + 2]
+
+    def update(self, z: np.ndarray, u: float, load: float, y: np.ndarray) -> np.ndarray:
+        """The estimate at this sample from the last one ``z`` (absolute), the input and load held since
+        and this sample's measurement ``y``."""
+        m = self.model
+        prior = self.z0 + self.Az @ (z - self.z0) + self.Bz * (u - m.u) + self.Ez * (load - m.load)
+        return prior + self.gain @ (y - self.y0 - self.Cz @ (prior - self.z0))
+
+
 class BusMPC:
     """Throttle MPC on the bus voltage, a host-law update reading every state, the bus voltage
-    and the measured ``load_power``; writes ``throttle_cmd``.
+    and the measured ``load_power`` (or with ``measurement`` only what :class:`Measurement` names,
+    the states estimated by a :class:`KalmanFilter`); writes ``throttle_cmd``.
 
     ``points`` are linearisation points (held points over the load range); each call uses the
     one whose load is nearest the measured load. ``period`` [s] is the sample time,
@@ -154,7 +257,7 @@ class BusMPC:
 
     def __init__(self, plant: Plant, points: Sequence[SteadyState], period: float, horizon: int,
                  weights: BusWeights, fallback: TracedLaw, forecast: Forecast | None = None,
-                 settings: Mapping[str, Any] | None = None) -> None:
+                 settings: Mapping[str, Any] | None = None, measurement: Measurement | None = None) -> None:
         if not (isinstance(horizon, int) and horizon >= 1):
             raise ValueError(f"horizon = {horizon!r}, expected an integer >= 1")
         if not points:
@@ -165,11 +268,31 @@ class BusMPC:
                          "polishing": False, **dict(settings or {})}
         self.models = [LocalModel(plant, p, period, horizon, weights, self.settings) for p in points]
         self.loads = np.array([m.load for m in self.models])
+        self.measurement = measurement
+        self.filters = None if measurement is None else [KalmanFilter(plant, m, period, measurement)
+                                                         for m in self.models]
+        self.z: np.ndarray | None = None  # the filter's estimate (absolute)
         self.u_prev: float | None = None  # the PID's first throttle starts the effort term
         self.last: tuple[np.ndarray, float, float] | None = None  # (x, u, load) of the last sample
 
+    def nearest(self, load: float) -> int:
+        return int(np.argmin(np.abs(self.loads - load)))
+
     def model(self, load: float) -> LocalModel:
-        return self.models[int(np.argmin(np.abs(self.loads - load)))]
+        return self.models[self.nearest(load)]
+
+    def estimate(self, k: int, signals: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
+        """The state and the state disturbance ``w`` by model ``k``: measured (exact states and the
+        one-step error of the last sample) or estimated by its Kalman filter."""
+        model = self.models[k]
+        if self.filters is None:
+            x0 = self.plant.pack("states", {n: signals[n] for n in self.plant.states})
+            w = np.zeros_like(x0) if self.last is None else model.one_step_error(x0, self.last)
+            return x0, w
+        kf = self.filters[k]
+        y = np.r_[self.pid.sensed, [float(signals[n]) for n in MEASURED]]
+        self.z = kf.initial(y) if self.last is None else kf.update(self.z, self.last[1], self.last[2], y)
+        return kf.split(self.z)
 
     def qp(self, model: LocalModel, x0: np.ndarray, load: np.ndarray, w: np.ndarray) -> QP:
         """The QP from the measured state ``x0`` under the load forecast ``load`` (N values, W)."""
@@ -193,7 +316,6 @@ class BusMPC:
                                                    "objective": float(res.info.obj_val)}
 
     def __call__(self, t: float, signals: Mapping[str, float]) -> tuple[list[float], dict[str, Any]]:
-        x0 = self.plant.pack("states", {n: signals[n] for n in self.plant.states})
         measured = float(signals["load_power"])
         times = t + self.period * np.arange(self.horizon)
         load = np.full(self.horizon, measured) if self.forecast is None else np.asarray(self.forecast(times), float)
@@ -203,15 +325,16 @@ class BusMPC:
                              f"expected {self.horizon} finite values")
         pid_u, _ = self.pid(t, signals)
         self.u_prev = pid_u[0] if self.u_prev is None else self.u_prev
-        model = self.model(measured)
-        w = np.zeros_like(x0) if self.last is None else model.one_step_error(x0, self.last)
+        k = self.nearest(measured)
+        model, (x0, w) = self.models[k], self.estimate(k, signals)
         z, diagnostics = self.solve(model, self.qp(model, x0, load, w))
         u = float(z[0]) if z is not None else pid_u[0]
         self.last, self.u_prev = (x0, u, measured), u
         return [u], {**diagnostics, "fallback": int(z is None), "model_load": model.load}
 
     def host_law(self, name: str = "bus_mpc") -> HostLaw:
-        reads = (*self.plant.states, *self.pid.law.reads, "load_power")
+        states = self.plant.states if self.measurement is None else MEASURED
+        reads = (*states, *self.pid.law.reads, "load_power")
         return HostLaw(name, self.period, tuple(dict.fromkeys(reads)), ("throttle_cmd",), self)
 
 
