@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+from scipy.linalg import solve_discrete_are
 
 from hybriddesign.control import loops
-from hybriddesign.control.mpc.bus import BusMPC, BusWeights, HostPID, condensed, schedule_points
+from hybriddesign.control.mpc.bus import (BusMPC, BusWeights, HostPID, Measurement, condensed, schedule_points,
+                                          steady_gain, switched_prediction)
 from hybriddesign.control.mpc.ltv import solve_cvxpy
 from hybriddesign.control.pid import PIDGains
 from hybriddesign.sim.profiles import step
@@ -43,19 +45,58 @@ def test_condensed_prediction_is_the_linear_model_rolled_out(setup):
     assert m.A.shape == (4 * HORIZON, 2 * HORIZON)
 
 
-def test_qp_matches_cvxpy_on_one_step(setup):
+def test_switched_prediction_is_the_step_by_step_roll_out(setup):
+    topo, start, points, pid = setup
+    mpc = BusMPC(topo.plant, points, PERIOD, HORIZON, WEIGHTS, pid())
+    rng = np.random.default_rng(1)
+    x0, w = topo.plant.pack("states", points[1].states) + rng.normal(size=7) * 0.1, rng.normal(size=7) * 1e-3
+    load = np.r_[np.full(8, 1200.0), np.full(HORIZON - 8, 600.0)]
+    models = [mpc.models[1]] * 8 + [mpc.models[0]] * (HORIZON - 8)
+    s, gain, expected_free, expected_g = x0, np.zeros((7, HORIZON)), [], []
+    for k, m in enumerate(models):  # x_k+1 = x_m + A (x_k - x_m) + B (u_k - u_m) + E (d_k - d_m) + w
+        s = m.x + m.lin.A @ (s - m.x) - m.b * m.u + m.e * (load[k] - m.load) + w
+        gain = m.lin.A @ gain
+        gain[:, k] += m.b
+        expected_free.append(m.y + m.c @ (s - m.x) - m.du * m.u + m.dd * (load[k] - m.load))
+        expected_g.append(m.c @ gain + m.du * np.eye(HORIZON)[k])
+    free, g = switched_prediction(models, x0, load, w)
+    np.testing.assert_allclose(free, expected_free, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(g, expected_g, rtol=1e-12, atol=1e-12)
+    one = switched_prediction([mpc.models[1]] * HORIZON, x0, load, w)
+    for got, lti in zip(one, mpc.models[1].prediction(x0, load, w)):
+        np.testing.assert_allclose(got, lti, rtol=1e-12, atol=1e-9)
+
+
+def test_qp_matches_cvxpy_on_the_held_and_the_switched_plans(setup):
     topo, start, points, pid = setup
     mpc = BusMPC(topo.plant, points, PERIOD, HORIZON, WEIGHTS, pid(), settings={"eps_abs": 1e-9, "eps_rel": 1e-9})
     mpc.u_prev = start.inputs["throttle_cmd"]
     x0 = topo.plant.pack("states", start.states)
-    load = np.r_[np.full(5, 600.0), np.full(HORIZON - 5, 1200.0)]  # a previewed step: the band binds
-    model = mpc.model(600.0)
-    qp = mpc.qp(model, x0, load, np.zeros(7))
-    z, diagnostics = mpc.solve(model, qp)
-    assert diagnostics["status"] == "solved"
-    reference = solve_cvxpy(qp)
-    np.testing.assert_allclose(z, reference, atol=1e-5)
-    assert np.ptp(z[:HORIZON]) > 0.1  # the plan moves: not a trivial QP
+    for edge in (HORIZON, 5, 4):  # no edge in the horizon (the model's solver), then two switched plans
+        load = np.r_[np.full(edge, 600.0), np.full(HORIZON - edge, 1200.0)]  # a previewed step: the band binds
+        qp, solver = mpc.plan(0, x0, load, np.zeros(7))
+        assert (solver is None) == (edge < HORIZON)
+        z, diagnostics = mpc.solve(qp, solver)
+        assert diagnostics["status"] == "solved"
+        np.testing.assert_allclose(z, solve_cvxpy(qp), atol=1e-5)
+        if edge < HORIZON:
+            assert np.ptp(z[:HORIZON]) > 0.1  # the plan moves: not a trivial QP
+
+
+def test_steady_kalman_gain_matches_the_riccati_solution():
+    rng = np.random.default_rng(2)
+    A, C = rng.normal(size=(5, 5)) * 0.4, rng.normal(size=(2, 5))
+    Q, R = np.diag(rng.uniform(0.1, 1, 5)), np.diag(rng.uniform(0.1, 1, 2))
+    P = solve_discrete_are(A.T, C.T, Q, R)
+    np.testing.assert_allclose(steady_gain(A, C, Q, R), P @ C.T @ np.linalg.inv(C @ P @ C.T + R), rtol=1e-8)
+
+
+def test_the_measured_mpc_reads_only_the_lagged_voltage_speed_soc_and_load(setup):
+    topo, _, points, pid = setup
+    law = BusMPC(topo.plant, points, PERIOD, HORIZON, WEIGHTS, pid(), measurement=Measurement(0.005)).host_law()
+    assert set(law.reads) == {"bus_voltage", "speed_rpm", "soc", "load_power"}
+    with pytest.raises(ValueError, match="voltage_sd"):
+        Measurement(0.005, voltage_sd=0.0)
 
 
 def run(topo, start, law, t_end=1.0):
@@ -71,7 +112,7 @@ def test_preview_reduces_the_dip_of_a_load_step(setup):
         result = run(topo, start, law)
         assert result.completed and result.diagnostics["bus_mpc"].fallback.sum() == 0
         dips[name] = REF - result.frame.bus_voltage.min()
-    assert dips["preview"] < dips["none"] - 0.5  # measured: 1.39 V against 2.12 V
+    assert dips["preview"] < dips["none"] - 0.5  # measured: 1.31 V against 2.12 V
 
 
 def test_solver_failure_falls_back_to_the_pid_with_its_status(setup):
@@ -100,12 +141,16 @@ def test_bad_band_and_horizon_are_named(setup):
 def test_fast_layer_comparison_reports_both_controllers_on_a_short_sequence():
     metrics, figures = fast_layer_comparison({"peaks_w": (1200.0,), "pulse_s": 0.8, "gap_s": 0.6, "horizon": 20,
                                               "schedule_w": (600.0, 1200.0), "no_preview": False})
-    for c in ("mpc", "pid"):
-        for key in ("worst_dip_v", "recovery_s", "settling_s", "step_median_ms", "step_p99_ms"):
+    for c in ("mpc", "mpc_exact", "pid"):
+        for key in ("worst_dip_v", "overshoot_v", "recovery_s", "settling_s", "step_median_ms", "step_p99_ms"):
             assert f"fast_{c}_{key}" in metrics
         assert metrics[f"fast_{c}_worst_dip_v"] > 0
-    assert metrics["fast_mpc_worst_dip_v"] < metrics["fast_pid_worst_dip_v"]
-    assert metrics["fast_mpc_fallbacks"] == 0
+    # measured: dips 1.21 V (on the lagged voltage, estimated states), 1.16 V (exact states), PID 2.18 V;
+    # overshoot after the drop 1.12 V against the PID's 3.86 V (the drop previewed across models)
+    assert metrics["fast_mpc_worst_dip_v"] < metrics["fast_pid_worst_dip_v"] - 0.5
+    assert abs(metrics["fast_mpc_worst_dip_v"] - metrics["fast_mpc_exact_worst_dip_v"]) < 0.15
+    assert metrics["fast_mpc_overshoot_v"] < metrics["fast_pid_overshoot_v"] - 2.0
+    assert metrics["fast_mpc_fallbacks"] == 0 and metrics["fast_mpc_exact_fallbacks"] == 0
     assert [name for name, _ in figures] == ["fast_layer_bus", "fast_layer_step_time"]
 
 

@@ -213,7 +213,7 @@ def step_time_figure(runs: dict[str, SimResult], laws: dict[str, Any]):
     """Histogram of the wall time per controller call."""
     fig, ax = new_figure("Fast layer: time per control step", axis_label("time per call", "ms"), "calls")
     for name, run in runs.items():
-        calls = run.diagnostics.get(laws[name].name, pd.DataFrame({"call_s": []})).call_s * 1e3
+        calls = run.diagnostics.get(laws[name].name, pd.DataFrame()).get("call_s", pd.Series(dtype=float)) * 1e3
         ax.hist(calls, bins=np.logspace(-2.5, 2, 60), alpha=0.5, label=name.replace("_", " "))
     ax.set_xscale("log")
     ax.legend()

@@ -28,6 +28,7 @@ integrator integrates the MPC's error, not its own); the call's diagnostics carr
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
@@ -94,7 +95,8 @@ def condensed(lin: linear.Linearisation, plant: Plant, horizon: int) -> dict[str
     state, the throttle plan, the disturbance plan and a constant state disturbance ``w``.
 
     ``y_k = C x_k + D u_k-1 + F d_k-1`` for ``k = 1..N`` (the output measured at a sample with
-    the inputs held from the one before), ``x_k+1 = A x_k + B u_k + E d_k + w`` (deviations).
+    the inputs held from the one before), ``x_k+1 = A x_k + B u_k + E d_k + w`` (deviations);
+    ``x_*`` the same for the state ``x_k``, ``k = 0..N`` (``x_k = x_power[k] x_0 + x_throttle[k] u + ...``).
     """
     n, nx = horizon, lin.A.shape[0]
     row = plant.index("outputs", "bus_voltage")
@@ -113,7 +115,67 @@ def condensed(lin: linear.Linearisation, plant: Plant, horizon: int) -> dict[str
         throttle[k - 1, k - 1] += du[plant.index("inputs", "throttle_cmd")]
         load[k - 1, k - 1] += dd
     bias = np.cumsum(cap[:-1], axis=0)  # sum_{j<k} c A^j
-    return {"state": state, "throttle": throttle, "load": load, "bias": bias}
+    x_throttle, x_load = np.zeros((n + 1, nx, n)), np.zeros((n + 1, nx, n, e.shape[1]))
+    for k in range(n):
+        x_throttle[k + 1], x_load[k + 1] = lin.A @ x_throttle[k], np.einsum("ij,jkd->ikd", lin.A, x_load[k])
+        x_throttle[k + 1, :, k], x_load[k + 1, :, k] = b, e
+    x_bias = np.r_[np.zeros((1, nx, nx)), np.cumsum(powers[:-1], axis=0)]  # sum_{j<k} A^j
+    return {"state": state, "throttle": throttle, "load": load, "bias": bias, "x_power": np.array(powers),
+            "x_throttle": x_throttle, "x_load": x_load, "x_bias": x_bias}
+
+
+@functools.lru_cache(maxsize=None)
+def qp_pattern(n: int) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+    """CSC ``(rows, cols, indptr)`` of the QP's ``P`` (upper triangle) and ``A`` over ``[u, s]`` for a
+    horizon ``n``, the throttle gain causal (lower triangular): one pattern, so that OSQP can update
+    the data of any QP of the size in place (values that happen to be 0 are kept)."""
+    eye, zero, low = np.eye(n), np.zeros((n, n)), np.tril(np.ones((n, n)))
+    masks = (np.block([[low.T, zero], [zero, eye]]), np.block([[eye, zero], [low, eye], [low, eye], [zero, eye]]))
+    out = []
+    for mask in masks:
+        cols, rows = np.nonzero(mask.T)  # column by column, rows ascending: CSC order
+        out.append((rows, cols, np.r_[0, np.cumsum(np.bincount(cols, minlength=mask.shape[1]))]))
+    return tuple(out)
+
+
+def qp_matrices(g: np.ndarray, o: BusWeights) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+    """``P`` (upper triangle) and ``A`` of the QP over ``[u, s]`` for the throttle gain ``g`` of the
+    prediction, in the pattern of :func:`qp_pattern`."""
+    n = g.shape[0]
+    diff = np.eye(n) - np.eye(n, k=-1)  # u_k - u_k-1, u_-1 a parameter
+    P = np.zeros((2 * n, 2 * n))
+    P[:n, :n] = 2.0 * (o.voltage * g.T @ g + o.effort * diff.T @ diff)
+    P[n:, n:] = 2.0 * o.slack * np.eye(n)
+    eye, zero = np.eye(n), np.zeros((n, n))
+    A = np.block([[eye, zero], [g, eye], [g, -eye], [zero, eye]])
+    return tuple(sp.csc_matrix((M[rows, cols], rows, indptr), shape=M.shape)
+                 for M, (rows, cols, indptr) in zip((P, A), qp_pattern(n)))
+
+
+def switched_prediction(models: Sequence["LocalModel"], x0: np.ndarray, load: np.ndarray,
+                        w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bus voltage over the horizon as ``free + G u`` with step ``k`` on ``models[k]`` (the affine form
+    about its point, ``x_k+1 = x_m + A (x_k - x_m) + B (u_k - u_m) + E (d_k - d_m) + w``): the
+    prediction across a previewed load edge, each run of one model by its condensed matrices."""
+    n = len(models)
+    s, gain = x0.astype(float), np.zeros((x0.size, n))  # the state at a run's start: s + gain u
+    free, g = np.empty(n), np.zeros((n, n))
+    k0 = 0
+    while k0 < n:
+        m = models[k0]
+        run = next((k for k in range(k0, n) if models[k] is not m), n) - k0
+        c, span = m.m, slice(k0, k0 + run)
+        dd, ds = load[span] - m.load, s - m.x
+        free[span] = (m.y + c["state"][:run] @ ds - c["throttle"][:run, :run].sum(axis=1) * m.u
+                      + m.load_gain[:run, :run] @ dd + c["bias"][:run] @ w)
+        g[span] = c["state"][:run] @ gain
+        g[span, span] += c["throttle"][:run, :run]
+        s = (m.x + c["x_power"][run] @ ds - c["x_throttle"][run][:, :run].sum(axis=1) * m.u
+             + c["x_load"][run][:, :run, m.load_index] @ dd + c["x_bias"][run] @ w)
+        gain = c["x_power"][run] @ gain
+        gain[:, span] += c["x_throttle"][run][:, :run]
+        k0 += run
+    return free, g
 
 
 class LocalModel:
@@ -128,18 +190,22 @@ class LocalModel:
         self.y = float(point.outputs["bus_voltage"])
         self.b = self.lin.B[:, plant.index("inputs", "throttle_cmd")]
         self.e = self.lin.E[:, plant.index("disturbances", "load_power")]
+        v, u = plant.index("outputs", "bus_voltage"), plant.index("inputs", "throttle_cmd")
+        self.c, self.du, self.dd = self.lin.C[v], self.lin.D[v, u], self.lin.F[v, plant.index("disturbances", "load_power")]
         self.m = condensed(self.lin, plant, horizon)
-        self.load_gain = self.m["load"][:, :, plant.index("disturbances", "load_power")]
-        n, o, g = horizon, weights, self.m["throttle"]
-        diff = np.eye(n) - np.eye(n, k=-1)  # u_k - u_k-1, u_-1 a parameter
-        P = np.zeros((2 * n, 2 * n))
-        P[:n, :n] = 2.0 * (o.voltage * g.T @ g + o.effort * diff.T @ diff)
-        P[n:, n:] = 2.0 * o.slack * np.eye(n)
-        eye, zero = np.eye(n), np.zeros((n, n))
-        self.P = sp.csc_matrix(np.triu(P))
-        self.A = sp.csc_matrix(np.block([[eye, zero], [g, eye], [g, -eye], [zero, eye]]))
+        self.load_index = plant.index("disturbances", "load_power")
+        self.load_gain = self.m["load"][:, :, self.load_index]
+        self.P, self.A = qp_matrices(self.m["throttle"], weights)
         self.solver = osqp.OSQP()  # factorised here, once: a call only updates vectors
-        self.solver.setup(self.P, np.zeros(2 * n), self.A, np.full(4 * n, -np.inf), np.full(4 * n, np.inf), **settings)
+        self.solver.setup(self.P, np.zeros(2 * horizon), self.A, np.full(4 * horizon, -np.inf),
+                          np.full(4 * horizon, np.inf), **settings)
+
+    def prediction(self, x0: np.ndarray, load: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bus voltage over the horizon as ``free + G u`` from ``x0`` under the load plan ``load`` [W]."""
+        m = self.m
+        free = (self.y + m["state"] @ (x0 - self.x) + self.load_gain @ (load - self.load) + m["bias"] @ w
+                - m["throttle"].sum(axis=1) * self.u)
+        return free, m["throttle"]
 
     def one_step_error(self, x: np.ndarray, last: tuple[np.ndarray, float, float]) -> np.ndarray:
         """``w``: the measured state minus this model's prediction of it from the last sample."""
@@ -272,6 +338,7 @@ class BusMPC:
         self.filters = None if measurement is None else [KalmanFilter(plant, m, period, measurement)
                                                          for m in self.models]
         self.z: np.ndarray | None = None  # the filter's estimate (absolute)
+        self.switched: osqp.OSQP | None = None  # the solver of the QPs across a previewed edge
         self.u_prev: float | None = None  # the PID's first throttle starts the effort term
         self.last: tuple[np.ndarray, float, float] | None = None  # (x, u, load) of the last sample
 
@@ -294,22 +361,38 @@ class BusMPC:
         self.z = kf.initial(y) if self.last is None else kf.update(self.z, self.last[1], self.last[2], y)
         return kf.split(self.z)
 
-    def qp(self, model: LocalModel, x0: np.ndarray, load: np.ndarray, w: np.ndarray) -> QP:
-        """The QP from the measured state ``x0`` under the load forecast ``load`` (N values, W)."""
-        n, o, m = self.horizon, self.weights, model.m
-        free = (model.y + m["state"] @ (x0 - model.x) + model.load_gain @ (load - model.load) + m["bias"] @ w
-                - m["throttle"].sum(axis=1) * model.u)
-        g, error = m["throttle"], free - o.reference
-        q = np.r_[2.0 * o.voltage * g.T @ error, np.full(n, o.slack)]
+    def qp(self, free: np.ndarray, g: np.ndarray, P: sp.csc_matrix, A: sp.csc_matrix) -> QP:
+        """The QP of the prediction ``free + g u`` of the bus voltage (N values, V)."""
+        n, o = self.horizon, self.weights
+        q = np.r_[2.0 * o.voltage * g.T @ (free - o.reference), np.full(n, o.slack)]
         q[0] -= 2.0 * o.effort * self.u_prev
         lo = np.r_[np.zeros(n), o.v_min - free, np.full(n, -np.inf), np.zeros(n)]
         hi = np.r_[np.ones(n), np.full(n, np.inf), o.v_max - free, np.full(n, np.inf)]
-        return QP(model.P, q, model.A, lo, hi)
+        return QP(P, q, A, lo, hi)
 
-    def solve(self, model: LocalModel, qp: QP) -> tuple[np.ndarray | None, dict[str, Any]]:
-        """OSQP on the model's factorised QP: vectors updated in place, warm-started from its last solution."""
-        model.solver.update(q=qp.q, l=qp.l, u=qp.u)
-        res = model.solver.solve(raise_error=False)
+    def plan(self, k: int, x0: np.ndarray, load: np.ndarray, w: np.ndarray) -> tuple[QP, osqp.OSQP | None]:
+        """The QP from model ``k`` over the horizon, or where the forecast crosses to other models' loads
+        the switched prediction (a new QP, ``None`` for its solver); the model of the measured load first."""
+        steps = np.r_[k, np.argmin(np.abs(self.loads[None, :] - load[1:, None]), axis=1)]
+        model = self.models[k]
+        if np.all(steps == k):
+            return self.qp(*model.prediction(x0, load, w), model.P, model.A), model.solver
+        free, g = switched_prediction([self.models[i] for i in steps], x0, load, w)
+        return self.qp(free, g, *qp_matrices(g, self.weights)), None
+
+    def solve(self, qp: QP, solver: osqp.OSQP | None) -> tuple[np.ndarray | None, dict[str, Any]]:
+        """OSQP: a model's factorised QP with its vectors updated in place, or (``solver`` None) the
+        switched QP in the one solver kept for it, its matrices updated in place and refactorised;
+        each warm-started from its last solution."""
+        if solver is not None:
+            solver.update(q=qp.q, l=qp.l, u=qp.u)
+        elif self.switched is None:
+            solver = self.switched = osqp.OSQP()
+            solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **self.settings)
+        else:
+            solver = self.switched
+            solver.update(q=qp.q, l=qp.l, u=qp.u, Px=qp.P.data, Ax=qp.A.data)
+        res = solver.solve(raise_error=False)
         status = str(res.info.status)
         ok = status == "solved" and res.x is not None and bool(np.all(np.isfinite(res.x)))
         return (np.asarray(res.x) if ok else None), {"status": status, "iterations": int(res.info.iter),
@@ -326,11 +409,13 @@ class BusMPC:
         pid_u, _ = self.pid(t, signals)
         self.u_prev = pid_u[0] if self.u_prev is None else self.u_prev
         k = self.nearest(measured)
-        model, (x0, w) = self.models[k], self.estimate(k, signals)
-        z, diagnostics = self.solve(model, self.qp(model, x0, load, w))
+        x0, w = self.estimate(k, signals)
+        qp, solver = self.plan(k, x0, load, w)
+        z, diagnostics = self.solve(qp, solver)
         u = float(z[0]) if z is not None else pid_u[0]
         self.last, self.u_prev = (x0, u, measured), u
-        return [u], {**diagnostics, "fallback": int(z is None), "model_load": model.load}
+        return [u], {**diagnostics, "fallback": int(z is None), "model_load": self.loads[k],
+                     "switched": int(solver is None)}
 
     def host_law(self, name: str = "bus_mpc") -> HostLaw:
         states = self.plant.states if self.measurement is None else MEASURED
