@@ -11,7 +11,7 @@ from hybriddesign.control.mpc.ltv import solve_cvxpy
 from hybriddesign.control.pid import PIDGains
 from hybriddesign.sim.profiles import step
 from hybriddesign.sim.simulate import simulate
-from hybriddesign.studies.bus_layer import fast_layer_comparison, passive_hardware
+from hybriddesign.studies.bus_layer import as_options, drop_bounds, fast_layer_comparison, passive_hardware
 from hybriddesign.studies.kinds import passive
 
 REF, PERIOD, HORIZON = 48.0, 0.01, 20
@@ -140,7 +140,8 @@ def test_bad_band_and_horizon_are_named(setup):
 
 def test_fast_layer_comparison_reports_both_controllers_on_a_short_sequence():
     metrics, figures = fast_layer_comparison({"peaks_w": (1200.0,), "pulse_s": 0.8, "gap_s": 0.6, "horizon": 20,
-                                              "schedule_w": (600.0, 1200.0), "no_preview": False})
+                                              "schedule_w": (600.0, 1200.0), "no_preview": False,
+                                              "drop_bounds": False})
     for c in ("mpc", "mpc_exact", "pid"):
         for key in ("worst_dip_v", "overshoot_v", "recovery_s", "settling_s", "step_median_ms", "step_p99_ms"):
             assert f"fast_{c}_{key}" in metrics
@@ -152,6 +153,21 @@ def test_fast_layer_comparison_reports_both_controllers_on_a_short_sequence():
     assert metrics["fast_mpc_overshoot_v"] < metrics["fast_pid_overshoot_v"] - 2.0
     assert metrics["fast_mpc_fallbacks"] == 0 and metrics["fast_mpc_exact_fallbacks"] == 0
     assert [name for name, _ in figures] == ["fast_layer_bus", "fast_layer_step_time"]
+
+
+def test_a_throttle_cut_ahead_of_the_drop_bounds_the_overshoot_the_battery_absorbs_nothing():
+    opt = as_options({"peaks_w": (1800.0,), "pulse_s": 0.8, "gap_s": 0.5, "cut_leads_s": (0.0, 0.1)})
+    hardware = passive_hardware()
+    loop = passive.LoopOptions(soc=opt.soc, period_s=opt.period_s, step_s=opt.step_s, sensor_lag_s=opt.sensor_lag_s,
+                               sensitivity=False, fit_to_thesis=False)
+    out, runs = drop_bounds(opt, hardware, loop)
+    assert not any(k.endswith("_event") for k in out) and len(runs) == 5
+    at_edge, ahead = out["fast_drop_lead_0ms_overshoot_v"], out["fast_drop_lead_100ms_overshoot_v"]
+    assert at_edge > 4.0 and ahead < at_edge - 3.0  # the throttle cut a servo lag ahead removes most of it
+    assert out["fast_drop_lead_100ms_predip_v"] > out["fast_drop_lead_0ms_predip_v"]  # paid for before the drop
+    for case in ("servo_lag_div10", "inertia_x4", "capacitance_x10"):
+        assert out[f"fast_drop_{case}_overshoot_v"] < at_edge
+    assert out["fast_drop_battery_current_min_a"] > -1e-6
 
 
 def test_a_forecast_of_the_wrong_length_is_named(setup):

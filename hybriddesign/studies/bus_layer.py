@@ -5,7 +5,11 @@ backward Euler at ``step_s``) in host mode at the same sample time through the s
 load-step sequence: from ``base_w`` up to each of ``peaks_w`` (the last the 2.4 kW peak of the
 engine, sec. 3.3) for ``pulse_s``, back to ``base_w`` for ``gap_s``. The PID is the sec. 5.3
 design of :mod:`hybriddesign.studies.kinds.passive` (numeric damping optimum at ``design_load_w``,
-voltage sensor lag); the MPC (:mod:`hybriddesign.control.mpc.bus`) reads the plant states.
+voltage sensor lag). The MPC (:mod:`hybriddesign.control.mpc.bus`) reads what the PID reads, the
+bus voltage behind the same sensor lag, plus engine speed, SoC and load power, and estimates the other
+states (``fast_mpc_*``); on the exact plant states it gives the upper bound ``fast_mpc_exact_*``; without
+the forecast, ``fast_mpc_nopreview_*``. ``fast_drop_*`` (:func:`drop_bounds`) measure what bounds the
+overshoot after the largest drop.
 
 Figures per controller ``c`` (``fast_c_*``), every load edge ``e`` (up and down) judged against
 the **held level** ``v_e``: the reference, or where the generator cannot hold it at full throttle,
@@ -15,6 +19,7 @@ same window for every controller, from the edge to one preview span (``horizon``
 the next edge, after which a controller with preview may act on that edge:
 
 - ``worst_dip_v``: reference minus the lowest bus voltage of the run;
+- ``overshoot_v``: the highest bus voltage after a load drop (over the drop's window) minus the reference;
 - ``recovery_s``: the longest, over edges, time until the bus is back within ``band_figure_v`` of
   ``v_e`` after its largest deviation (:func:`hybriddesign.sim.metrics.recovery_time`);
 - ``settling_s``: the longest time after which it stays within ``band_figure_v`` of ``v_e`` to the
@@ -36,6 +41,7 @@ import pydantic
 
 from hybriddesign import presets
 from hybriddesign.control import loops
+from hybriddesign.control.laws import HostLaw
 from hybriddesign.control.mpc.bus import BusMPC, BusWeights, HostPID, Measurement, schedule_points
 from hybriddesign.powertrain import plant as plant_mod
 from hybriddesign.powertrain.topologies import Topology
@@ -46,6 +52,7 @@ from hybriddesign.sim.simulate import SimResult, simulate
 from hybriddesign.studies.kinds import passive
 from hybriddesign.studies.registry import split_preset
 
+DROP_WINDOW_S = 0.5  # after the drop in drop_bounds: the overshoot peaks within 0.2 s in every case
 POLARISATION = "v1"  # the passive plant's battery polarisation state (eq. 3.87-3.88)
 
 
@@ -79,6 +86,10 @@ class FastLayerOptions(pydantic.BaseModel):
     no_preview: bool = pydantic.Field(True, description="also run the MPC without the forecast (fast_mpc_nopreview_*)")
     exact_state: bool = pydantic.Field(True, description=(
         "also run the MPC on the exact plant states (fast_mpc_exact_*, an upper bound)"))
+    drop_bounds: bool = pydantic.Field(True, description=(
+        "measure what bounds the overshoot after the largest drop (fast_drop_*: throttle cut ahead, hardware varied)"))
+    cut_leads_s: tuple[float, ...] = pydantic.Field((0.0, 0.05, 0.1), description=(
+        "how long before the largest drop the throttle is cut in the fast_drop_lead_* cases"))
 
 
 def pulses(opt: FastLayerOptions) -> tuple[Signal, list[float], float]:
@@ -114,14 +125,16 @@ def edge_figures(run: SimResult, edges: list[float], levels: list[float], t_end:
                  reference: float, preview_s: float) -> dict[str, float]:
     """Worst dip, longest recovery and settling over the edges, throttle travel (module doc)."""
     f = run.frame
-    recovery, settling = [], []
+    recovery, settling, overshoot = [], [], []
     for k, (t0, level) in enumerate(zip(edges, levels)):
         window = f[f.index < (edges[k + 1] - preview_s if k + 1 < len(edges) else t_end)]
         recovery.append(metrics.recovery_time(window, "bus_voltage", t0, level, band)["recovery_s"])
         settling.append(metrics.settling_time(window, "bus_voltage", t0, level, band)["settling_s"])
+        if f.load_power[f.index >= t0].iloc[0] < f.load_power[f.index < t0].iloc[-1]:  # a load drop
+            overshoot.append(window.bus_voltage[window.index >= t0].max() - reference)
     worst = lambda xs: math.nan if any(map(math.isnan, xs)) else max(xs)  # noqa: E731
-    after = f.bus_voltage[f.index >= edges[0]]
-    return {"worst_dip_v": float(reference - after.min()), "overshoot_v": float(after.max() - reference),
+    return {"worst_dip_v": float(reference - f.bus_voltage[f.index >= edges[0]].min()),
+            "overshoot_v": float(max(overshoot, default=math.nan)),
             "recovery_s": worst(recovery), "settling_s": worst(settling),
             "effort": float(np.abs(np.diff(f.throttle_cmd.to_numpy())).sum())}
 
@@ -184,9 +197,74 @@ def fast_layer_comparison(options: Any) -> tuple[dict[str, float], list]:
         diagnostics = run.diagnostics[law.name]
         if "fallback" in diagnostics:
             figures["fallbacks"] = int(diagnostics.fallback.sum())
+            switched = diagnostics.call_s[diagnostics.switched == 1] * 1e3
+            figures.update(switched_calls=len(switched), switched_step_median_ms=float(switched.median()))
         out.update({f"fast_{name}_{k}": v for k, v in figures.items()})
     figures = [("fast_layer_bus", bus_figure(runs, opt, load)), ("fast_layer_step_time", step_time_figure(runs, laws))]
+    if opt.drop_bounds:
+        bounds, drops = drop_bounds(opt, hardware, loop)
+        out.update(bounds)
+        figures.append(("fast_layer_drop", drop_figure(drops, opt)))
     return out, figures
+
+
+def drop_variants(hardware: dict, leads: tuple[float, ...]) -> dict[str, tuple[dict, float]]:
+    """Hardware and throttle-cut lead [s] of each :func:`drop_bounds` case."""
+    e, g, bus = hardware["engine"], hardware["generator"], hardware["bus"]
+    cases = {f"lead_{lead * 1e3:g}ms": (hardware, lead) for lead in leads}
+    cases.update(servo_lag_div10=({**hardware, "engine": e.replace(servo_time_constant=e.servo_time_constant / 10)}, 0.0),
+                 inertia_x4=({**hardware, "engine": e.replace(inertia=4 * e.inertia),
+                              "generator": g.replace(inertia=4 * g.inertia)}, 0.0),
+                 capacitance_x10=({**hardware, "bus": bus.replace(capacitance=10 * bus.capacitance)}, 0.0))
+    return cases
+
+
+def drop_bounds(opt: FastLayerOptions, hardware: dict, loop: passive.LoopOptions) -> tuple[dict[str, float], dict]:
+    """What bounds the overshoot when the largest pulse ends: the bus PID through a pulse to the largest
+    peak, the throttle cut to zero ``lead`` before the drop (lead 0: at the edge, the most a controller
+    without preview can do) for each of ``cut_leads_s``, and at the edge on hardware with the servo lag
+    / 10, the rotor inertias (engine and generator) x 4, the bus capacitance x 10. Metrics
+    ``fast_drop_<case>_overshoot_v`` (highest bus voltage after the drop minus the reference),
+    ``_predip_v`` (reference minus the lowest in the pulse's last half) and the lowest battery current
+    over all cases (``fast_drop_battery_current_min_a``: the battery's diode lets it absorb nothing);
+    the runs by case."""
+    t_drop = opt.gap_s + opt.pulse_s
+    load = piecewise_linear([0.0, opt.gap_s, opt.gap_s, t_drop, t_drop, t_drop + DROP_WINDOW_S],
+                            [opt.base_w, opt.base_w, max(opt.peaks_w), max(opt.peaks_w), opt.base_w, opt.base_w])
+    out, runs, ref = {}, {}, opt.reference_v
+    for name, (hw, lead) in drop_variants(hardware, opt.cut_leads_s).items():
+        topo, _, _, _, gains = passive.voltage_loop(hw, loop, ref, {"load_power": opt.design_load_w})
+        start = schedule_points(topo, ref, [opt.base_w], opt.soc)[0]
+        pid = HostPID(loops.bus_controller(gains, opt.period_s, opt.sensor_lag_s, ref, start.inputs["throttle_cmd"]))
+        cut = lambda t, s, pid=pid, at=t_drop - lead: ([0.0], {}) if t >= at - 1e-9 else pid(t, s)  # noqa: E731
+        law = HostLaw("throttle_cut", opt.period_s, pid.law.reads, pid.law.writes, cut)
+        run = simulate(topo.plant, start.states, [law], {"load_power": load}, t_drop + DROP_WINDOW_S, step=opt.step_s,
+                       method="backward_euler", newton_iterations=loop.newton_iterations, u0=start.inputs)
+        if run.events:
+            out[f"fast_drop_{name}_event"] = run.events[0].message
+            continue
+        runs[name], v = run, run.frame.bus_voltage
+        out[f"fast_drop_{name}_overshoot_v"] = float(v[v.index >= t_drop].max() - ref)
+        out[f"fast_drop_{name}_predip_v"] = float(ref - v[(v.index >= t_drop - opt.pulse_s / 2) & (v.index < t_drop)].min())
+    if runs:
+        out["fast_drop_battery_current_min_a"] = float(min(r.frame.battery_current.min() for r in runs.values()))
+    return out, runs
+
+
+def drop_figure(runs: dict[str, SimResult], opt: FastLayerOptions):
+    """Bus voltage and engine speed about the largest drop, one line per :func:`drop_bounds` case."""
+    t_drop = opt.gap_s + opt.pulse_s
+    fig, axes = new_figure("Fast layer: what bounds the overshoot after the largest drop", axis_label("time", "s"),
+                           nrows=2, sharex=True, size_in=(8, 6))
+    for name, run in runs.items():
+        f = run.frame[run.frame.index >= t_drop - 0.4]
+        axes[0].plot(f.index, f.bus_voltage, label=name.replace("_", " "))
+        axes[1].plot(f.index, f.speed_rpm)
+    axes[0].axhline(opt.reference_v, color="0.6", lw=0.8, ls="--")
+    axes[0].set_ylabel(axis_label("bus voltage", "v"))
+    axes[1].set_ylabel(axis_label("engine speed", "rpm"))
+    axes[0].legend(fontsize=7)
+    return fig
 
 
 def bus_figure(runs: dict[str, SimResult], opt: FastLayerOptions, load: Signal):

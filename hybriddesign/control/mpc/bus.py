@@ -5,22 +5,31 @@ The prediction model is the full passive plant linearised by
 the controller's period, at a schedule of points over the load range
 (:func:`schedule_points`: the bus held at its reference by the throttle,
 :func:`hybriddesign.control.loops.held_point`, or full throttle where the generator
-cannot hold it); each sample uses the point nearest the measured load, because one
+cannot hold it); each sample starts on the point nearest the measured load, because one
 linearisation drifts by volts within the horizon away from its load. Condensed over
 ``N`` steps, the bus voltage is
 
-    y = y_free(dx_0, load forecast, w) + G u
+    y = y_free(x_0, load forecast, w) + G u
 
-with ``u`` the throttle plan and ``w`` the one-step prediction error of the last sample
-held over the horizon (offset-free prediction: the linear model's bias on the nonlinear
-plant). The load forecast (``load_power`` over the horizon) is the previewed
-disturbance; without a forecast the measured load is held. The QP
+with ``u`` the throttle plan and ``w`` a state disturbance held over the horizon (offset-free
+prediction: the linear model's bias on the nonlinear plant). The load forecast
+(``load_power`` over the horizon) is the previewed disturbance; without a forecast the
+measured load is held. Where the forecast crosses to another point's load, the steps after
+the edge predict on that point's model (:func:`switched_prediction`): the model at a high
+load has the battery's diode conducting and would let the battery absorb a load drop that the
+diode in fact blocks.
+
+``x_0`` and ``w`` are either the exact plant states and the one-step prediction error of the
+last sample (an upper bound), or, given a :class:`Measurement`, estimated by a steady-state
+Kalman filter per point (:class:`KalmanFilter`) from what the PID sees, the bus voltage behind
+its sensor lag, plus engine speed and SoC. The QP
 
     min  sum_k q_v (y_k - r)^2 + q_u (u_k - u_k-1)^2 + rho (s_k + s_k^2)
     s.t. 0 <= u_k <= 1,   v_min - s_k <= y_k <= v_max + s_k,   s_k >= 0
 
-has fixed ``P`` and ``A``, so OSQP factorises once and each call updates ``q, l, u`` in
-place and warm-starts. A failed solve applies the throttle of the damping-optimum PID
+has fixed ``P`` and ``A`` on one point's model, so OSQP factorises once per point and each call
+updates ``q, l, u`` in place and warm-starts; a switched QP updates ``P`` and ``A`` in the one
+solver kept for it (the same pattern), which refactorises. A failed solve applies the throttle of the damping-optimum PID
 (sec. 5.3, :func:`hybriddesign.control.loops.bus_controller`), which runs beside the MPC
 on every call on the same measurements (its filter and integrator current, though its
 integrator integrates the MPC's error, not its own); the call's diagnostics carry the status.
@@ -216,7 +225,8 @@ class LocalModel:
 
 @dataclass(frozen=True)
 class Measurement:
-    """What the measured bus MPC reads, and the noise of its Kalman filter (standard deviations per sample).
+    """What the measured bus MPC reads, and the noise of its Kalman filter (standard deviations per
+    sample: V, rad/s, SoC; ``state_sd`` as a fraction of each state's scale, ``Plant.scale``).
 
     The bus voltage through the PID's own sensor lag ``sensor_lag`` [s] (its filtered value,
     :func:`hybriddesign.control.loops.bus_controller`), the engine speed, the SoC (the battery
@@ -278,7 +288,7 @@ class KalmanFilter:
         v = plant.index("outputs", "bus_voltage")
         c_v, d_v, f_v = lin.C[v], lin.D[v, plant.index("inputs", "throttle_cmd")], lin.F[v]
         rows = [plant.index("outputs", n) for n in MEASURED]
-        self.bd, self.a = bd, a
+        self.bd = bd
         self.Az = np.block([[lin.A, bd, np.zeros((nx, 1))], [np.zeros((2, nx)), np.eye(2), np.zeros((2, 1))],
                             [(a * c_v @ lin.A)[None], (a * c_v @ bd)[None], np.array([[1.0 - a]])]])
         self.Bz = np.r_[model.b, 0.0, 0.0, a * (c_v @ model.b + d_v)]
@@ -344,9 +354,6 @@ class BusMPC:
 
     def nearest(self, load: float) -> int:
         return int(np.argmin(np.abs(self.loads - load)))
-
-    def model(self, load: float) -> LocalModel:
-        return self.models[self.nearest(load)]
 
     def estimate(self, k: int, signals: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
         """The state and the state disturbance ``w`` by model ``k``: measured (exact states and the
