@@ -5,8 +5,9 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 from hybriddesign.control import loops
-from hybriddesign.control.mpc.bus import (BusMPC, BusWeights, HostPID, Measurement, condensed, schedule_points,
-                                          steady_gain, switched_prediction)
+from hybriddesign.control.mpc.bus import (BusMPC, BusWeights, HostPID, condensed, present, schedule_points,
+                                          switched_prediction)
+from hybriddesign.control.mpc.bus_estimator import Measurement, steady_gain
 from hybriddesign.control.mpc.ltv import solve_cvxpy
 from hybriddesign.control.pid import PIDGains
 from hybriddesign.sim.profiles import step
@@ -168,6 +169,13 @@ def test_a_throttle_cut_ahead_of_the_drop_bounds_the_overshoot_the_battery_absor
     for case in ("servo_lag_div10", "inertia_x4", "capacitance_x10"):
         assert out[f"fast_drop_{case}_overshoot_v"] < at_edge
     assert out["fast_drop_battery_current_min_a"] > -1e-6
+
+
+def test_the_present_load_overrides_a_forecast_until_its_next_edge():
+    forecast = np.r_[np.full(3, 2400.0), np.full(4, 600.0)]
+    np.testing.assert_array_equal(present(forecast, 2400.0), forecast)  # agrees: the forecast
+    np.testing.assert_array_equal(present(forecast, 600.0), np.full(7, 600.0))  # late: the drop has happened
+    np.testing.assert_array_equal(present(np.full(7, 600.0), 2400.0), np.full(7, 2400.0))  # early: no edge left
 
 
 def test_a_forecast_of_the_wrong_length_is_named(setup):

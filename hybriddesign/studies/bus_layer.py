@@ -42,7 +42,8 @@ import pydantic
 from hybriddesign import presets
 from hybriddesign.control import loops
 from hybriddesign.control.laws import HostLaw
-from hybriddesign.control.mpc.bus import BusMPC, BusWeights, HostPID, Measurement, schedule_points
+from hybriddesign.control.mpc.bus import BusMPC, BusWeights, HostPID, schedule_points
+from hybriddesign.control.mpc.bus_estimator import Measurement
 from hybriddesign.powertrain import plant as plant_mod
 from hybriddesign.powertrain.topologies import Topology
 from hybriddesign.report.plots import axis_label, new_figure
@@ -212,7 +213,8 @@ def drop_variants(hardware: dict, leads: tuple[float, ...]) -> dict[str, tuple[d
     """Hardware and throttle-cut lead [s] of each :func:`drop_bounds` case."""
     e, g, bus = hardware["engine"], hardware["generator"], hardware["bus"]
     cases = {f"lead_{lead * 1e3:g}ms": (hardware, lead) for lead in leads}
-    cases.update(servo_lag_div10=({**hardware, "engine": e.replace(servo_time_constant=e.servo_time_constant / 10)}, 0.0),
+    fast_servo = e.replace(servo_time_constant=e.servo_time_constant / 10)
+    cases.update(servo_lag_div10=({**hardware, "engine": fast_servo}, 0.0),
                  inertia_x4=({**hardware, "engine": e.replace(inertia=4 * e.inertia),
                               "generator": g.replace(inertia=4 * g.inertia)}, 0.0),
                  capacitance_x10=({**hardware, "bus": bus.replace(capacitance=10 * bus.capacitance)}, 0.0))
@@ -245,7 +247,8 @@ def drop_bounds(opt: FastLayerOptions, hardware: dict, loop: passive.LoopOptions
             continue
         runs[name], v = run, run.frame.bus_voltage
         out[f"fast_drop_{name}_overshoot_v"] = float(v[v.index >= t_drop].max() - ref)
-        out[f"fast_drop_{name}_predip_v"] = float(ref - v[(v.index >= t_drop - opt.pulse_s / 2) & (v.index < t_drop)].min())
+        before = (v.index >= t_drop - opt.pulse_s / 2) & (v.index < t_drop)
+        out[f"fast_drop_{name}_predip_v"] = float(ref - v[before].min())
     if runs:
         out["fast_drop_battery_current_min_a"] = float(min(r.frame.battery_current.min() for r in runs.values()))
     return out, runs
