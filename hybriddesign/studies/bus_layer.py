@@ -26,7 +26,8 @@ the next edge, after which a controller with preview may act on that edge:
   end of the window (NaN when it does not settle in a window);
 - ``effort``: the throttle travel, the sum of ``|u_k - u_k-1|`` over the samples;
 - ``step_median_ms``, ``step_p99_ms``: wall time per controller call (the PID's law evaluated in
-  Python as well, so both calls are timed the same way).
+  Python as well, so both calls are timed the same way); for the MPC also ``switched_calls``, the
+  calls whose preview crossed an edge (a QP refactorised), and their ``switched_step_median_ms``.
 """
 
 from __future__ import annotations
@@ -199,7 +200,9 @@ def fast_layer_comparison(options: Any) -> tuple[dict[str, float], list]:
         if "fallback" in diagnostics:
             figures["fallbacks"] = int(diagnostics.fallback.sum())
             switched = diagnostics.call_s[diagnostics.switched == 1] * 1e3
-            figures.update(switched_calls=len(switched), switched_step_median_ms=float(switched.median()))
+            figures["switched_calls"] = len(switched)
+            if len(switched):
+                figures["switched_step_median_ms"] = float(switched.median())
         out.update({f"fast_{name}_{k}": v for k, v in figures.items()})
     figures = [("fast_layer_bus", bus_figure(runs, opt, load)), ("fast_layer_step_time", step_time_figure(runs, laws))]
     if opt.drop_bounds:
