@@ -168,7 +168,7 @@ def test_a_throttle_cut_ahead_of_the_drop_bounds_the_overshoot_the_battery_absor
     assert out["fast_drop_lead_100ms_predip_v"] > out["fast_drop_lead_0ms_predip_v"]  # paid for before the drop
     for case in ("servo_lag_div10", "inertia_x4", "capacitance_x10"):
         assert out[f"fast_drop_{case}_overshoot_v"] < at_edge
-    assert out["fast_drop_battery_current_min_a"] > -1e-6
+    assert out["fast_drop_battery_current_min_a"] > -1e-6 and out["fast_drop_lead_0ms_peak_generator_current_a"] > 1.0
 
 
 def test_the_present_load_overrides_a_forecast_until_its_next_edge():

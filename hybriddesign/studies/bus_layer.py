@@ -231,8 +231,9 @@ def drop_bounds(opt: FastLayerOptions, hardware: dict, loop: passive.LoopOptions
     / 10, the rotor inertias (engine and generator) x 4, the bus capacitance x 10. Metrics
     ``fast_drop_<case>_overshoot_v`` (highest bus voltage after the drop minus the reference),
     ``_predip_v`` (reference minus the lowest in the pulse's last half) and the lowest battery current
-    over all cases (``fast_drop_battery_current_min_a``: the battery's diode lets it absorb nothing);
-    the runs by case."""
+    over all cases (``fast_drop_battery_current_min_a``: the battery's diode lets it absorb nothing),
+    ``_peak_generator_current_a`` the generator current at the highest voltage (above 0: the bridge
+    conducts, the bus follows the generator's EMF, which rises with the speed); the runs by case."""
     t_drop = opt.gap_s + opt.pulse_s
     load = piecewise_linear([0.0, opt.gap_s, opt.gap_s, t_drop, t_drop, t_drop + DROP_WINDOW_S],
                             [opt.base_w, opt.base_w, max(opt.peaks_w), max(opt.peaks_w), opt.base_w, opt.base_w])
@@ -249,7 +250,9 @@ def drop_bounds(opt: FastLayerOptions, hardware: dict, loop: passive.LoopOptions
             out[f"fast_drop_{name}_event"] = run.events[0].message
             continue
         runs[name], v = run, run.frame.bus_voltage
-        out[f"fast_drop_{name}_overshoot_v"] = float(v[v.index >= t_drop].max() - ref)
+        peak = v[v.index >= t_drop].idxmax()
+        out[f"fast_drop_{name}_overshoot_v"] = float(v[peak] - ref)
+        out[f"fast_drop_{name}_peak_generator_current_a"] = float(run.frame.generator_current[peak])
         before = (v.index >= t_drop - opt.pulse_s / 2) & (v.index < t_drop)
         out[f"fast_drop_{name}_predip_v"] = float(ref - v[before].min())
     if runs:
