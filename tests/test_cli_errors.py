@@ -13,13 +13,16 @@ import types
 
 import pandas as pd
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 from rich.console import Console
 
 import hybriddesign
 from hybriddesign import cli
 from hybriddesign.cli import main
 from hybriddesign.report import document
-from hybriddesign.report.plots import fit_titles, has_data, new_figure, save_figure
+from hybriddesign.report.plots import STYLE, fit_titles, has_data, new_figure, save_figure
 from hybriddesign.studies import results
 from hybriddesign.studies.registry import StudyResult
 from hybriddesign.studies.runner import ConsoleContext
@@ -249,3 +252,27 @@ def test_titles_are_fitted_without_drawing_and_give_the_drawn_layout(tmp_path):
     paths = [save_figure(fig, tmp_path / name, "f")[0] for name, fig in (("measured", figure()), ("drawn", drawn))]
     assert "\n" in drawn._suptitle.get_text()
     assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+def test_a_figure_is_laid_out_once_for_both_formats(tmp_path):
+    """save_figure's PNG is byte for byte matplotlib's own savefig; the SVG keeps the PNG's layout
+    (savefig would lay it out again at the SVG's 72 dpi); the figure's dpi and layout engine are restored."""
+    def figure():
+        fig = Figure(figsize=(6.0, 3.0), layout="constrained")
+        axes = fig.subplots(1, 2, sharey=True)
+        for k, ax in enumerate(axes):
+            ax.plot([0.0, 1.0, 2.0], [0.0, 1.5 + k, 1.0], label=f"line {k}")
+            ax.set(title=f"({k}) a title", xlabel="t [s]")
+            ax.legend(loc="lower right")
+        axes[0].set_ylabel("y [V]")
+        return fig
+
+    fig, own, drawn = figure(), figure(), figure()
+    png, svg = save_figure(fig, tmp_path, "f")
+    own.savefig(tmp_path / "own.png", dpi=STYLE["dpi"], metadata={"Software": None})
+    assert png.read_bytes() == (tmp_path / "own.png").read_bytes()
+    drawn.dpi = STYLE["dpi"]
+    FigureCanvasAgg(drawn).draw()
+    assert [ax.get_position().bounds for ax in fig.axes] == [ax.get_position().bounds for ax in drawn.axes]
+    assert svg.read_text().lstrip().startswith("<?xml")
+    assert fig.dpi == Figure().dpi and isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine)

@@ -125,13 +125,24 @@ def fit_titles(fig: Figure) -> None:
 
 
 def save_figure(fig: Figure, folder: Path, name: str) -> list[Path]:
-    """Write ``fig`` as ``<name>.png`` and ``<name>.svg`` into ``folder`` (titles wrapped to fit)."""
+    """Write ``fig`` as ``<name>.png`` and ``<name>.svg`` into ``folder`` (titles wrapped to fit).
+
+    The layout is computed once, by the PNG's one draw (``savefig`` would lay the figure out
+    in a draw of its own for each format); the SVG is drawn with that layout.
+    """
     folder.mkdir(parents=True, exist_ok=True)
     fit_titles(fig)
-    paths = [folder / f"{name}.png", folder / f"{name}.svg"]
-    for path in paths:
-        fig.savefig(path, dpi=STYLE["dpi"], metadata=_fixed_metadata(path.suffix))
-    return paths
+    png, svg = folder / f"{name}.png", folder / f"{name}.svg"
+    dpi, engine = fig.dpi, fig.get_layout_engine()
+    try:
+        fig.dpi = STYLE["dpi"]
+        fig.canvas.print_png(png, metadata=_fixed_metadata(".png"))  # lays out and renders in one draw
+        fig.set_layout_engine("none")  # keep the PNG's layout
+        fig.savefig(svg, dpi=STYLE["dpi"], metadata=_fixed_metadata(".svg"))
+    finally:
+        fig.dpi = dpi
+        fig.set_layout_engine(engine)
+    return [png, svg]
 
 
 def _fixed_metadata(suffix: str) -> dict[str, Any]:

@@ -113,7 +113,7 @@ def _figure(t: np.ndarray, responses: dict, opt: Options) -> Figure:
         ax.axhline(1.0, color="0.6", lw=0.8, ls="--")
         ax.set_xlabel("t / T_e")
         ax.grid(True, alpha=0.3)
-        ax.legend()
+        ax.legend(loc="lower right")  # empty under a step response; "best" scans every sample at every draw
     by_order.set_ylabel("y / y_R")
     return fig
 
