@@ -110,6 +110,23 @@ def test_d2_035_is_aperiodic(order):
     assert prototype_metrics(order, d2=0.35).overshoot_pct < 0.05
 
 
+def test_the_step_response_exponential_runs_on_one_blas_thread(monkeypatch):
+    """A threaded LAPACK on the small ZOH matrix only adds thread hand-overs (milliseconds a call on a busy machine)."""
+    import scipy.linalg
+    import threadpoolctl
+
+    real, threads = scipy.linalg.expm, []
+
+    def expm(m):
+        threads.extend(lib["num_threads"] for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas")
+        return real(m)
+
+    monkeypatch.setattr(scipy.linalg, "expm", expm)
+    y = step_response([1.0], [1.0, 1.0], np.linspace(0.0, 5.0, 501))
+    assert y[-1] == pytest.approx(1 - math.exp(-5.0), rel=1e-12)
+    assert threads and set(threads) == {1}
+
+
 # --- thesis loop designs -------------------------------------------------------------
 
 SETS3 = [(0.5, 0.5, 0.5), (0.35, 0.5, 0.5), (0.6, 0.45, 0.4)]

@@ -13,6 +13,7 @@ in the same order (their ``coef``).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Iterable
@@ -65,14 +66,27 @@ def step_response(num: Iterable[float], den: Iterable[float], t: np.ndarray) -> 
 
 
 def _zoh(a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(Ad, Bd)`` of ``dx/dt = A x + e_n u`` held over ``dt``."""
+    """``(Ad, Bd)`` of ``dx/dt = A x + e_n u`` held over ``dt``.
+
+    The matrix exponential runs on one BLAS thread: on a small matrix a threaded LAPACK
+    only adds hand-overs, and on a busy machine those cost 5-30 ms a call instead of 50 us.
+    """
     from scipy.linalg import expm
 
     n = a.shape[0]
     augmented = np.zeros((n + 1, n + 1))
     augmented[:n, :n], augmented[n - 1, n] = a, 1.0
-    phi = expm(augmented * dt)
+    with _blas().limit(limits=1, user_api="blas"):
+        phi = expm(augmented * dt)
     return phi[:n, :n], phi[:n, n]
+
+
+@functools.cache
+def _blas():
+    """The loaded BLAS libraries (scipy's among them once it is imported), found once: a search costs milliseconds."""
+    import threadpoolctl
+
+    return threadpoolctl.ThreadpoolController()
 
 
 def _held_recursion(ad: np.ndarray, bd: np.ndarray, count: int) -> np.ndarray:
