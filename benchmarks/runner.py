@@ -15,13 +15,16 @@ figures show the runner rather than the physics:
 ``--json`` prints the start-up figures instead (median of ``--repeat`` fresh
 processes): ``python_startup_s``, ``validate_quickstart_s``, ``run_quickstart_s``,
 and the CPU seconds (user + system) of the last two, which a loaded machine
-inflates less than the wall times.
+inflates less than the wall times. ``--peer DIR`` times the package of another
+checkout (``DIR/hybriddesign``, say the main branch) in the same run, alternating
+with this one, and adds its figures (``peer_*``) and the ratios peer / this.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -94,27 +97,37 @@ def _sweep_row(case: str, wall: float, reference: float, run, note: str = "") ->
 QUICKSTART = Path(__file__).resolve().parents[1] / "studies" / "quickstart.toml"
 
 
-def _process_s(args: list[str], repeat: int) -> tuple[float, float]:
-    """Median wall time and CPU time (user + system) [s] of a fresh ``python3`` process running ``args``."""
-    def once() -> tuple[float, float]:
-        before, start = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
-        subprocess.run([sys.executable, *args], check=True, capture_output=True)
-        wall, after = time.perf_counter() - start, resource.getrusage(resource.RUSAGE_CHILDREN)
-        return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
-
-    walls, cpus = zip(*(once() for _ in range(repeat)))
-    return statistics.median(walls), statistics.median(cpus)
+def _process_s(args: list[str], package: Path) -> tuple[float, float]:
+    """Wall time and CPU time (user + system) [s] of a fresh ``python3`` process running ``args``
+    with the ``hybriddesign`` of the checkout ``package`` first on its path."""
+    env = {**os.environ, "PYTHONPATH": str(package)}
+    before, start = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    subprocess.run([sys.executable, *args], check=True, capture_output=True, cwd=package, env=env)
+    wall, after = time.perf_counter() - start, resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
 
 
-def start_up(repeat: int) -> dict:
-    """Start-up figures of the command line, each in a fresh process: the interpreter, ``validate`` and ``run``."""
+def start_up(repeat: int, peer: Path | None = None) -> dict:
+    """Start-up figures of the command line, each the median over fresh processes: the interpreter,
+    ``validate`` and ``run``; with ``peer``, the same of that checkout, run alternately, and the ratios."""
     cli = ["-c", "from hybriddesign.cli import main; raise SystemExit(main())"]
+    checkouts = {"": QUICKSTART.parents[1], **({"peer_": peer.resolve()} if peer else {})}
     with tempfile.TemporaryDirectory() as tmp:
-        python, _ = _process_s(["-c", "pass"], repeat)
-        validate, validate_cpu = _process_s([*cli, "validate", str(QUICKSTART)], repeat)
-        run, run_cpu = _process_s([*cli, "run", str(QUICKSTART), "--out", tmp, "--quiet"], repeat)
-    return {"python_startup_s": python, "validate_quickstart_s": validate, "run_quickstart_s": run,
-            "validate_quickstart_cpu_s": validate_cpu, "run_quickstart_cpu_s": run_cpu}
+        cases = {"python_startup": ["-c", "pass"], "validate_quickstart": [*cli, "validate", str(QUICKSTART)],
+                 "run_quickstart": [*cli, "run", str(QUICKSTART), "--out", tmp, "--quiet"]}
+        times = {(prefix, case): [] for case in cases for prefix in checkouts}
+        for _ in range(repeat):
+            for case, args in cases.items():
+                for prefix, root in checkouts.items():
+                    times[prefix, case].append(_process_s(args, root))
+    out = {}
+    for (prefix, case), samples in times.items():
+        out[f"{prefix}{case}_s"] = statistics.median(wall for wall, _ in samples)
+        if case != "python_startup":
+            out[f"{prefix}{case}_cpu_s"] = statistics.median(cpu for _, cpu in samples)
+    if peer:
+        out.update({f"{key}_peer_ratio": out[f"peer_{key}"] / out[key] for key in list(out) if not key.startswith("peer_")})
+    return out
 
 
 def main() -> None:
@@ -122,9 +135,11 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=200)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--json", action="store_true", help="print the start-up figures as one JSON object")
+    parser.add_argument("--peer", type=Path, help="with --json: also time the checkout DIR (DIR/hybriddesign)")
     args = parser.parse_args()
     if args.json:
-        print(json.dumps({**start_up(args.repeat), "runs": args.repeat, "load_average": load_average()}, indent=1))
+        figures = start_up(args.repeat, args.peer)
+        print(json.dumps({**figures, "runs": args.repeat, "load_average": load_average()}, indent=1))
         return
     print(describe())
     with tempfile.TemporaryDirectory() as tmp:
