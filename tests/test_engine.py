@@ -10,7 +10,9 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from hybriddesign import presets
+from hybriddesign.models import atmosphere
 from hybriddesign.models import engine as eng
+from hybriddesign.models.params import implausible_values
 
 RPM = math.pi / 30.0
 P = presets.load("engine", "zenoah-g320rc")
@@ -151,6 +153,22 @@ def test_mvem_static_torque_matches_single_map_at_best_point():
     assert eng.mvem_torque(P, pm, w) == pytest.approx(eng.torque(P, 0.75, w), rel=0.15)
     xdot = eng.mvem_rhs(P, [w, pm, 0.75], 0.75, eng.mvem_torque(P, pm, w))
     assert np.allclose(xdot, 0.0, atol=1e-6)
+
+
+
+@pytest.mark.parametrize("altitude, offset", [(2000.0, 20.0), (6000.0, 0.0), (6000.0, 40.0)])
+def test_a_derated_engine_is_accepted_and_both_models_derate_alike(altitude, offset):
+    """The air at altitude enters the MVEM once, through ambient_pressure: at wide-open throttle
+    (manifold at ambient) its indicated torque is the single map's lapsed torque, and eta_v keeps
+    its sea-level value up to the DIN temperature factor (it grew as 1/lapse and refused 4000 m)."""
+    air = atmosphere.engine_air(altitude, offset)
+    with implausible_values() as warned:
+        high = P.replace(**air)
+    assert warned == []
+    ratio = math.sqrt(atmosphere.SEA_LEVEL_TEMPERATURE / atmosphere.temperature(altitude, offset))
+    assert eng.peak_volumetric_efficiency(high) == pytest.approx(eng.peak_volumetric_efficiency(P) * ratio, rel=1e-12)
+    indicated = eng.mvem_torque(high, high.ambient_pressure, SPEEDS) + eng.loss_torque(high, SPEEDS)
+    assert np.allclose(indicated, air["power_lapse"] * eng.ambient_indicated_torque(P, SPEEDS), rtol=1e-12, atol=0)
 
 
 def test_mvem_manifold_filling_is_fast():

@@ -138,6 +138,15 @@ def test_headline_form_flies_hotter_air_with_more_power_and_a_lapsed_engine():
     assert warm.parts["engine"].power_lapse < cool.parts["engine"].power_lapse < 1.0
 
 
+
+def test_a_headline_design_flown_at_the_6000_m_ceiling_gets_its_derated_engine():
+    """The sizing altitude path: the engine takes the air once (it was refused from about 4000 m)."""
+    headline = REPO_ROOT / "examples" / "designs" / "hybrid_hexa_headline.toml"
+    engine = hw.load(headline, altitude=6000.0).parts["engine"]
+    assert engine.power_lapse == pytest.approx(atmosphere.power_lapse(6000.0), rel=1e-12)
+    assert engine.ambient_pressure == pytest.approx(atmosphere.pressure(6000.0), rel=1e-12)
+
+
 @pytest.mark.parametrize("name", ["KDE8218XF-120 + KDE-CF305-DP @ 53.9 V", "T-Motor MN4014-KV400 + T-Motor P17x5.8 @ 22.2 V"])
 def test_derived_propulsor_draws_the_rows_power_at_its_test_points(name):
     from hybriddesign.models import propulsor as prop

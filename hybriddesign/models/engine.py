@@ -294,11 +294,12 @@ def volumetric_efficiency(p: EngineParams, speed: Any) -> Any:
     """Delivery ratio ``eta_v(w)`` implied by the single map's indicated torque.
 
     Chosen so that, at ambient manifold pressure, the MVEM's indicated torque equals
-    :func:`ambient_indicated_torque`: one speed shape for both models. The power lapse
-    is left out: the MVEM takes the air through ``ambient_pressure`` and ``air_temperature``.
+    :func:`ambient_indicated_torque`, lapse included: one speed shape and one altitude
+    derating for both models. The lapse and the thinner ambient charge cancel, so that
+    ``eta_v`` keeps its sea-level value at altitude (up to the DIN temperature factor).
     """
     ambient_charge = p.displacement * p.ambient_pressure / (p.gas_constant * p.air_temperature)
-    return ambient_indicated_torque(p, speed) / (p.power_lapse * _torque_per_charge(p) * ambient_charge)
+    return ambient_indicated_torque(p, speed) / (_torque_per_charge(p) * ambient_charge)
 
 
 def peak_volumetric_efficiency(p: EngineParams) -> float:
