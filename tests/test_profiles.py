@@ -24,6 +24,30 @@ def test_piecewise_linear_interpolates_holds_and_steps():
     np.testing.assert_allclose(f(t), [100.0, 100.0, 200.0, 299.98, 50.0, 50.0, 50.0])
 
 
+
+def test_piecewise_linear_on_arrays_is_one_search_not_a_pass_per_knot(monkeypatch):
+    """Numbers and arrays take one binary search of the knots (the sum of clipped ramps made a
+    pass over all samples per knot); the values are the knots' own at the knots and the CasADi form's between."""
+    calls = []
+    for name in ("hard_min", "hard_max", "hard_where"):
+        real = getattr(profiles.ops, name)
+        monkeypatch.setattr(profiles.ops, name, lambda *a, _real=real, _name=name: calls.append(_name) or _real(*a))
+    rng = np.random.default_rng(3)
+    times = np.cumsum(rng.uniform(0.0, 2.0, 400))
+    times[100] = times[99]  # a step
+    values = rng.uniform(-50.0, 50.0, times.size)
+    f = profiles.piecewise_linear(times, values)
+    t = np.concatenate([[times[0] - 1.0, -np.inf, np.inf], times, rng.uniform(times[0], times[-1], 2000)])
+    y = f(t)
+    assert calls == []
+    at_knots = np.delete(np.arange(times.size), 99)  # at the repeated time: the value after the jump
+    np.testing.assert_array_equal(y[3:3 + times.size][at_knots], values[at_knots])
+    assert y[0] == y[1] == values[0] and y[2] == values[-1] and isinstance(f(1.5), float)
+    s = ca.SX.sym("s")
+    symbolic = ca.Function("f", [s], [f(s)])
+    np.testing.assert_allclose(np.asarray(symbolic(ca.DM(t[3:]).T)).ravel(), y[3:], rtol=0, atol=1e-9)
+
+
 def test_mission_power_from_a_table_and_scaled_to_current():
     table = pd.DataFrame({"time_s": [0.0, 60.0, 600.0], "power_w": [2000.0, 1500.0, 1500.0]})
     power = profiles.mission_power(table)

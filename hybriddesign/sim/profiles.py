@@ -76,7 +76,9 @@ def piecewise_linear(times: Sequence[float], values: Sequence[float]) -> Signal:
     """Linear interpolation through ``(times, values)``, held constant beyond the ends.
 
     ``times`` must be non-decreasing; a repeated time is a step (the value jumps
-    there). Exact (no smoothing): a sum of clipped ramps and steps.
+    there). Exact (no smoothing). Numbers and arrays are interpolated by a binary
+    search of the knots (``O(samples log knots)``); a CasADi expression gets the
+    same function as a sum of clipped ramps and steps (one term per knot).
     """
     t_k = np.asarray(times, dtype=float)
     v_k = np.asarray(values, dtype=float)
@@ -92,12 +94,27 @@ def piecewise_linear(times: Sequence[float], values: Sequence[float]) -> Signal:
     first = float(v_k[0])
 
     def f(t):
+        if not ops.is_symbolic(t):
+            return _interpolate(t_k, v_k, t)
         out = 0.0 * t + first
         for piece in pieces:
             out = out + piece(t)
         return out
 
     return Signal(f"piecewise linear through {t_k.size} points over {t_k[0]:g}-{t_k[-1]:g} s", f)
+
+
+
+def _interpolate(t_k: np.ndarray, v_k: np.ndarray, t: Any) -> Any:
+    """The piecewise-linear values at ``t`` (a number or an array): the knots ``lo <= t < hi``
+    by one search, the value after the jump at a repeated time, the end values beyond the ends."""
+    t = np.asarray(t, dtype=float)
+    right = np.searchsorted(t_k, t, side="right")
+    lo, hi = np.maximum(right - 1, 0), np.minimum(right, t_k.size - 1)
+    width = t_k[hi] - t_k[lo]  # 0 only where lo == hi (before the first or from the last knot on)
+    inside = width > 0
+    fraction = np.where(inside, (t - t_k[lo]) / np.where(inside, width, 1.0), 0.0)
+    return (v_k[lo] + (v_k[hi] - v_k[lo]) * fraction)[()]
 
 
 def mission_power(table: Any, time_column: str = "time_s", power_column: str = "power_w") -> Signal:
