@@ -141,7 +141,17 @@ def test_a_spec_sheet_battery_aircraft_fills_its_take_off_mass_with_battery():
     wh = r["defaults"]["battery_wh"]["value"]
     assert wh == pytest.approx(r["defaults"]["battery_mass_kg"]["value"] * 160.0, rel=1e-12)
     with pytest.raises(DesignError, match="no mass for the default battery"):
-        evaluate_design({"design": {"rotors": 8, "takeoff_mass_kg": 1.0}})
+        evaluate_design({"design": {"rotors": 8, "takeoff_mass_kg": 1.0, "frame_base_mass_kg": 0.3}})
+
+
+@pytest.mark.parametrize("mass", [1.0, 1.9, 2.8])
+def test_a_small_aircraft_is_refused_a_frame_heavier_than_half_of_it(mass):
+    """The size-independent 1 kg frame base is a large aircraft's: 1.9 kg would fly a 1.29 kg frame."""
+    with pytest.raises(DesignError, match=rf"takeoff_mass_kg = {mass:g}: the frame model .* holds from 2.86 kg"):
+        evaluate_design({"design": {"rotors": 4, "takeoff_mass_kg": mass}})
+    small = evaluate_design({"design": {"rotors": 4, "takeoff_mass_kg": mass, "frame_base_mass_kg": 0.1}})
+    assert small["take_off_mass_kg"] == pytest.approx(mass, rel=1e-12)
+    assert evaluate_design({"design": {"rotors": 4, "takeoff_mass_kg": 2.9}})["take_off_mass_kg"] == pytest.approx(2.9)
 
 
 def test_the_landing_reserve_grows_with_the_height_to_land_from():

@@ -47,6 +47,7 @@ from hybriddesign.sizing.named_design import (  # noqa: F401  (re-exported: the 
 _OPTIONS = SizingOptions()  # the sizing defaults the headline defaults share (one source)
 _SIZING_DOC = "same default as SizingOptions"
 FUEL_DENSITY_KG_PER_L = 0.74  # gasoline (catalogue fuels.csv)
+FRAME_LIMIT = 0.5  # largest frame share of the take-off mass the frame model is used for (frame_base_mass + f m_TO)
 
 
 class DesignError(ValueError):
@@ -69,7 +70,10 @@ class HeadlineDesign(Params):
       sec. 6.2.1: 30 ml/min at 1500 W electrical), fuel density 0.74 kg/l (catalogue
       ``fuels.csv``).
     - frame mass ``1 kg + 0.15 m_TO``, avionics 0.3 kg, fuel system 0.15 kg per kg of
-      fuel, 95 % of the fuel usable (the :class:`SizingOptions` assumptions).
+      fuel, 95 % of the fuel usable (the :class:`SizingOptions` assumptions). The size-independent
+      1 kg is a large aircraft's: a design whose frame model gives over half its take-off
+      mass (below 2.86 kg with these values) is refused rather than flown with a frame heavier
+      than everything else (give ``frame_base_mass_kg`` or ``empty_mass_kg`` for a small one).
     - propulsor (motor + propeller) mass ``1.822 kg/m^2 x D^2``: the median of
       ``mass_kg / prop_diameter_in^2`` over the catalogue's 120 propulsor rows
       (1.176e-3 kg/in^2); propeller diameter from a hover disc loading of 88 N/m^2,
@@ -164,6 +168,14 @@ class HeadlineDesign(Params):
             raise ValueError("a battery-only design with empty_mass_kg needs battery_wh > 0 (its battery is in that mass)")
         if self.propulsor and self.prop_diameter > 0:
             raise ValueError(f"give either propulsor = {self.propulsor!r} or prop_diameter_in, not both")
+        frame = self.frame_base_mass + self.frame_fraction * self.takeoff_mass
+        if self.empty_mass == 0 and frame > FRAME_LIMIT * self.takeoff_mass:
+            raise ValueError(
+                f"design.takeoff_mass_kg = {self.takeoff_mass:g}: the frame model (frame_base_mass_kg "
+                f"{self.frame_base_mass:g} + frame_fraction {self.frame_fraction:g} x take-off mass) gives a "
+                f"{frame:.3g} kg frame, over {FRAME_LIMIT:.0%} of the aircraft; it holds from "
+                f"{self.frame_base_mass / (FRAME_LIMIT - self.frame_fraction):.3g} kg: set a smaller "
+                "frame_base_mass_kg (or the maker's empty_mass_kg) for a small aircraft")
 
     @property
     def hybrid(self) -> bool:
