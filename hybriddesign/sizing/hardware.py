@@ -231,16 +231,14 @@ def battery_params(cells_series: int, cells_parallel: int, cell_capacity: float,
     b = _Builder("battery")
     t = b.template
     ratio = t.rated_capacity / cell_capacity
-    b.set("cells_series", cells_series, "datasheet", source)
-    b.set("cells_parallel", cells_parallel, "datasheet", source)
-    b.set("rated_capacity", cell_capacity, "datasheet", source)
+    for field, value in (("cells_series", cells_series), ("cells_parallel", cells_parallel),
+                         ("rated_capacity", cell_capacity), ("c_rating", c_rating), ("mass", mass)):
+        b.set(field, value, "datasheet", source)
     b.scale("capacity", 1.0 / ratio, "usable over rated charge of the thesis cells")
     b.set("resistance_points", tuple(r * ratio for r in t.resistance_points), "scaled",
           f"{TEMPLATES['battery']} cell resistances x {ratio:.4g} (10 Ah / cell capacity)")
     b.scale("polarisation_resistance", ratio, "10 Ah / cell capacity")
     b.scale("polarisation_capacitance", 1.0 / ratio, "same R1 C1 time constant")
-    b.set("c_rating", c_rating, "datasheet", source)
-    b.set("mass", mass, "datasheet", source)
     return b.build()
 
 
@@ -309,9 +307,9 @@ def airframe_params(propulsor: Params, rotors: int, mass: float) -> tuple[Params
     b.scale("arm_length", arm, "propeller diameter over 17 in")
     for axis in ("xx", "yy", "zz"):
         b.scale(f"inertia_{axis}", mass / t.mass * arm**2, "mass x arm^2")
-    for field in ("thrust_constant", "torque_constant"):
-        b.set(field, getattr(propulsor, field), "derived", "propulsor")
-    b.set("rotor_inertia", propulsor.inertia, "derived", "propulsor")
+    for field, value in (("thrust_constant", propulsor.thrust_constant), ("torque_constant", propulsor.torque_constant),
+                         ("rotor_inertia", propulsor.inertia)):
+        b.set(field, value, "derived", "propulsor")
     return b.build()
 
 
@@ -395,15 +393,13 @@ def _headline_hardware(data: Mapping[str, Any], file: str, catalogue: Catalogue,
     cells = max(1, round(volts / o.cell_voltage))
     capacity = d.battery / (cells * o.cell_voltage)  # C per cell string
     packs = [battery_params(cells, 1, capacity, d.battery_c_rate, headline.battery_mass(d), "design file"),
-             bus_params(cells, o)]
-    packs.append(propulsor_from_row(prop_row) if prop_row is not None else headline_propulsor(d, volts))
+             bus_params(cells, o), propulsor_from_row(prop_row) if prop_row is not None else headline_propulsor(d, volts)]
     if d.hybrid:
         packs += _headline_unit(d, cells * o.cell_voltage, o, altitude, temperature_offset)
     curve = headline.propulsor_curve(catalogue, d.propulsor) if d.propulsor else None
     flight = {"rotors": d.rotors, "density": float(atmosphere.air_density(altitude, temperature_offset)),
-              "diameter": headline.diameter(d),
+              "diameter": headline.diameter(d), "drive_efficiency": d.drive_efficiency,
               "curve": (curve["thrusts"], curve["powers"]) if curve else None, "figure_of_merit": d.figure_of_merit,
-              "drive_efficiency": d.drive_efficiency,
               "options": o.replace(conversion_efficiency=d.conversion_efficiency, soc_window=d.soc_window,
                                    landing_time=d.landing_time, usable_fuel_fraction=d.usable_fuel_fraction)}
     return _assemble(packs, result, flight)
@@ -437,12 +433,9 @@ def _headline_unit(d: Any, bus_voltage: float, o: SizingOptions, altitude: float
 
 def _assemble(built: list, result: Mapping[str, Any], flight: Mapping[str, Any]) -> Hardware:
     parts, provenance = {}, {}
-    for part, notes in built:
+    for part, notes in [*built, _Builder("rectifier").build()]:
         parts[part.kind] = part
         provenance.update(notes)
-    rectifier, notes = _Builder("rectifier").build()
-    parts["rectifier"] = rectifier
-    provenance.update(notes)
     if "propulsor" in parts:
         parts["propulsor"] = prop.at_density(parts["propulsor"], flight["density"])
         for edge in ("thrust_constant_n_per_rad2s2", "torque_constant_nm_per_rad2s2"):
