@@ -52,14 +52,20 @@ def test_an_unwritable_out_is_found_before_the_study_runs(widget, study, tmp_pat
 
 @pytest.mark.parametrize("signum, code, word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")])
 def test_ctrl_c_and_sigterm_end_in_one_line(tmp_path, signum, code, word):
-    script = ("import sys, time\nfrom hybriddesign import cli\n"
-              "cli._validate = lambda *a: (print('ready', flush=True), time.sleep(60))\n"
+    """The command line as a terminal starts it: a suite run in the background (``&``, nohup, a CI
+    runner) passes SIGINT on ignored, and Python then never raises KeyboardInterrupt for it."""
+    script = ("import signal, sys, time\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+              "from hybriddesign import cli\n"
+              "cli._validate = lambda *a: (print('ready', flush=True), time.sleep(600))\n"
               "sys.exit(cli.main(['validate', 'x.toml']))\n")
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
-    assert proc.stdout.readline().strip() == "ready"
-    proc.send_signal(signum)
-    _, err = proc.communicate(timeout=30)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=120)  # a bound for a loaded machine, not a speed check
+    finally:
+        proc.kill()  # a child that missed the signal does not outlive the test
     assert proc.returncode == code and err == f"{word}\n"
 
 
