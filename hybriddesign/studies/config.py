@@ -180,7 +180,6 @@ def read_toml(path: Path) -> dict[str, Any]:
 
 def build(data: Mapping[str, Any], file: str) -> StudyConfig:
     """Validate a parsed config (a mapping as TOML gives it) and resolve its study."""
-    from hybriddesign.studies.sweep import check_table  # the sweep module builds on this one
     if not isinstance(data, Mapping):
         raise ConfigError(file, "", f"expected a table of keys, got {type(data).__name__}")
     _check_keys(data, file, "")
@@ -191,7 +190,11 @@ def build(data: Mapping[str, Any], file: str) -> StudyConfig:
     options = validate_model(spec.options, top.options, file, "options")
     hardware = _hardware_refs(top, spec, file)
     loaded = {role: _load_params(role, ref, file) for role, ref in hardware.items()}
-    sweep = check_table(top.sweep, spec, hardware, file) if top.sweep is not None else None
+    sweep = None
+    if top.sweep is not None:
+        from hybriddesign.studies.sweep import check_table  # the sweep module builds on this one
+
+        sweep = check_table(top.sweep, spec, hardware, file)
     study = Study(top.name, top.kind, options, loaded, top.seed, top.description)
     return StudyConfig(file, copy.deepcopy(dict(data)), study, spec, hardware, sweep)
 

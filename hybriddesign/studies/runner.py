@@ -19,17 +19,18 @@ import time
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping
+from typing import TYPE_CHECKING, Any, Iterable, Iterator, Mapping
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 import hybriddesign
 from hybriddesign.models.params import implausible_values
 from hybriddesign.studies import config as cfg
 from hybriddesign.studies.registry import RunContext, StudyResult
 from hybriddesign.studies.results import keep_file, plain_metrics, writable_problem, write_run
-from hybriddesign.studies.sweep import run_sweep
+
+if TYPE_CHECKING:  # the sweep machinery and the progress bars are imported by a run that uses them
+    from rich.progress import Progress
 
 VERSIONED = ("casadi", "numpy", "scipy", "pandas", "pydantic", "osqp", "cvxpy", "matplotlib", "dask", "distributed")
 
@@ -90,6 +91,8 @@ class ConsoleContext(RunContext):
 
     @contextlib.contextmanager
     def _live(self) -> Iterator[Progress]:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
         if self._bars is None:
             self._bars = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                                   TimeElapsedColumn(), TimeRemainingColumn(), console=self.console, transient=True)
@@ -205,6 +208,8 @@ def _execute(config: cfg.StudyConfig, ctx: ConsoleContext, executor: str | None,
     study = config.study
     try:
         if config.sweep is not None:
+            from hybriddesign.studies.sweep import run_sweep
+
             return run_sweep(config, ctx, executor, jobs, scheduler, keep)
         result = config.spec.function(study, ctx)
     except (KeyboardInterrupt, RunError):
