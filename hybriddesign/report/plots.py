@@ -137,11 +137,13 @@ def save_figure(fig: Figure, folder: Path, name: str) -> list[Path]:
     try:
         fig.dpi = STYLE["dpi"]
         fig.canvas.print_png(png, metadata=_fixed_metadata(".png"))  # lays out and renders in one draw
-        fig.set_layout_engine("none")  # keep the PNG's layout
+        if engine is not None:
+            fig.set_layout_engine("none")  # keep the PNG's layout
         fig.savefig(svg, dpi=STYLE["dpi"], metadata=_fixed_metadata(".svg"))
     finally:
         fig.dpi = dpi
-        fig.set_layout_engine(engine)
+        if engine is not None:
+            fig.set_layout_engine(engine)
     return [png, svg]
 
 
