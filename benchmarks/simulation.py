@@ -31,12 +31,12 @@ from benchmarks.machine import describe, load_average, table
 from hybriddesign import presets
 from hybriddesign.control import damping_optimum as do
 from hybriddesign.control import loops
-from hybriddesign.control.pid import PIDGains, pid_law
+from hybriddesign.control.pid import PIDGains, coefficients, pid_law
 from hybriddesign.powertrain import topologies as T
 from hybriddesign.sim import cache, metrics, profiles
 from hybriddesign.sim.profiles import sample
 from hybriddesign.control.laws import TracedLaw, pid_controller
-from hybriddesign.sim.simulate import simulate
+from hybriddesign.sim.simulate import cpu_s, simulate
 
 NO_LOAD = {"load_current": 0.0, "load_conductance": 0.0}
 
@@ -135,13 +135,14 @@ def load_sharing(conv, bus_dc, period, v_ref, offset):
         capacitance=bus_dc.total_capacitance, converters=4, sensor_lag=period))
     gains = PIDGains.from_design(design, u_min=-5.0, u_max=5.0)
     writes = tuple(f"converter_ref_{k}" for k in range(1, 5))
+    values = (v_ref, offset, *coefficients(gains, period))
 
-    def update(state, signals):
-        u, nxt = pid_law(gains, period, state, v_ref, signals[0])
-        return [offset + u] * 4, list(nxt)
+    def update(state, signals, parameters=values):
+        u, nxt = pid_law(gains, period, state, parameters[0], signals[0], values=parameters[2:])
+        return [parameters[1] + u] * 4, list(nxt)
 
     return TracedLaw("load_sharing", period, ("bus_voltage",), writes, 3, update,
-                     lambda signals: [0.0, 0.0, v_ref - signals[0]])
+                     lambda signals: [0.0, 0.0, v_ref - signals[0]], values)
 
 
 PASSIVE = [  # integrator settings, the first is the reference the others are compared with
@@ -196,16 +197,10 @@ def kernel_cache(folder: Path):
         os.environ.pop(cache.ENV) if saved is None else os.environ.__setitem__(cache.ENV, saved)
 
 
-def _cpu_s() -> float:
-    """CPU seconds of this process and its finished children (the C compiler)."""
-    t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
-
-
 def _timed(case, jit, integrator) -> tuple[float, float, dict]:
-    start, cpu = time.perf_counter(), _cpu_s()
+    start, cpu = time.perf_counter(), cpu_s()
     run = case(**integrator, jit=jit)
-    return time.perf_counter() - start, _cpu_s() - cpu, run.settings
+    return time.perf_counter() - start, cpu_s() - cpu, run.settings
 
 
 def end_to_end(case, horizon: float, repeat: int, **integrator) -> dict:

@@ -87,3 +87,37 @@ def test_one_kernel_serves_every_value_of_an_exposed_parameter():
     assert first.settings["kernel_cached"] is False and second.settings["kernel_cached"] is True
     drop = lambda r: r.frame["soc"].iloc[0] - r.frame["soc"].iloc[-1]  # noqa: E731
     assert drop(second) == pytest.approx(2.0 * drop(first), rel=1e-3)  # half the capacity, twice the SOC drop
+
+
+def test_one_kernel_serves_every_gain_of_a_traced_pid():
+    from hybriddesign.control.laws import pid_controller
+    from hybriddesign.control.pid import PIDGains
+    from hybriddesign.powertrain.plant import assemble
+
+    plant = assemble("lag", ["y"], ["u"], ["load"], lambda x, u, d: ({"y": (u["u"] - x["y"] - d["load"]) / 0.05},
+                                                                     {"y_out": x["y"]}))
+
+    def run(kp, reference, jit):
+        pid = pid_controller("pi", PIDGains(kp=kp, ti=0.1, td=0.01, tf=0.01, u_min=-5.0, u_max=5.0), 0.01,
+                             "y_out", "u", reference=reference)
+        return sim.simulate(plant, {"y": 0.0}, [pid], {"load": 0.5}, 1.0, step=0.01, newton_iterations=2, jit=jit)
+
+    first, second = run(2.0, 1.0, True), run(0.5, 2.0, True)
+    assert first.settings["kernel_cached"] is False and second.settings["kernel_cached"] is True
+    in_vm = run(0.5, 2.0, False)  # the same gains traced as inputs in the virtual machine
+    np.testing.assert_allclose(second.frame.to_numpy(), in_vm.frame.to_numpy(), rtol=1e-12, atol=1e-12)
+    assert second.frame["y"].iloc[-1] == pytest.approx(2.0, abs=0.05)  # the second set-point reached the kernel
+    assert first.frame["y"].iloc[-1] == pytest.approx(1.0, abs=0.05)
+
+
+def test_a_kernel_run_again_and_again_is_compiled_once_its_vm_time_pays_for_it():
+    fn = kernel(5.0)
+    text = fn.serialize()
+    ops = fn.n_instructions()
+    compile_s, _ = sim.BUILDS[("-O0",)]
+    steps = 1000
+    runs_to_pay = ops * compile_s / (steps * ops * (sim.VM_S_PER_OP - sim.BUILDS[("-O0",)][1]))
+    choices = [sim._choose_flags(fn, steps, text) for _ in range(int(runs_to_pay) + 2)]
+    assert choices[0] is None  # one run alone does not pay for a compilation
+    assert choices[-1] == ("-O0",)
+    assert choices.index(("-O0",)) in (int(runs_to_pay), int(runs_to_pay) + 1)

@@ -27,7 +27,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from hybriddesign.control.pid import PIDGains, pid_law
+from hybriddesign.control.pid import PIDGains, coefficients, pid_law
 
 Law = Callable[[Sequence[Any], Sequence[Any]], tuple[Sequence[Any], Sequence[Any]]]
 HostUpdate = Callable[[float, Mapping[str, float]], tuple[Sequence[float], Mapping[str, Any]]]
@@ -46,7 +46,10 @@ class TracedLaw:
 
     ``update(state, signals) -> (outputs, next_state)`` gets the signals named in
     ``reads`` and returns one value per name in ``writes``; ``initial(signals)`` gives
-    the state at the first sample from that sample's signals.
+    the state at the first sample from that sample's signals. ``parameters``: numbers
+    (gains, set-points) that ``update(state, signals, parameters)`` takes as a third
+    argument, defaulting to these values; the simulator passes them as kernel inputs,
+    so laws that differ only in them share one compiled kernel.
     """
 
     name: str
@@ -56,6 +59,7 @@ class TracedLaw:
     state_size: int
     update: Law
     initial: Callable[[Sequence[float]], Sequence[float]]
+    parameters: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         _check_law(self)
@@ -94,19 +98,21 @@ def pid_controller(name: str, gains: PIDGains, period: float, measurement: str, 
     ``integral`` preloads the integrator (bumpless start from a steady state).
     """
     reads = [measurement] + [s for s in (reference, feedforward) if isinstance(s, str)]
+    fixed = () if isinstance(reference, str) else (float(reference),)
+    parameters = (*fixed, *coefficients(gains, period))
 
-    def signals(values):
+    def signals(values, parameters):
         named = dict(zip(reads, values))
-        r = named[reference] if isinstance(reference, str) else float(reference)
+        r = named[reference] if isinstance(reference, str) else parameters[0]
         return r, named[measurement], named[feedforward] if feedforward else 0.0
 
-    def update(state, values):
-        r, y, ff = signals(values)
-        u, next_state = pid_law(gains, period, state, r, y, ff)
+    def update(state, values, parameters=parameters):
+        r, y, ff = signals(values, parameters)
+        u, next_state = pid_law(gains, period, state, r, y, ff, values=parameters[len(fixed):])
         return [u], list(next_state)
 
     def initial(values):
-        r, y, _ = signals(values)
+        r, y, _ = signals(values, parameters)
         return np.array([integral, 0.0, r - y if gains.form == "pid" else -y], dtype=float)
 
-    return TracedLaw(name, float(period), tuple(reads), (writes,), 3, update, initial)
+    return TracedLaw(name, float(period), tuple(reads), (writes,), 3, update, initial, parameters)

@@ -26,7 +26,7 @@ from numpy.polynomial import polynomial as P
 from hybriddesign.control import damping_optimum as do
 from hybriddesign.control.laws import TracedLaw
 from hybriddesign.control.lti import lag_polynomial
-from hybriddesign.control.pid import PIDGains, pid_law
+from hybriddesign.control.pid import PIDGains, coefficients, pid_law
 from hybriddesign.models import dcdc, ops
 from hybriddesign.models import engine as engine_model
 from hybriddesign.models import rectifier as rectifier_model
@@ -156,18 +156,20 @@ def bus_controller(gains: PIDGains, period: float, sensor_lag: float, reference:
     controller's sample time (``v_f += dt / (T_s + dt) (v - v_f)``; ``T_s = 0`` passes
     the measurement through), then :func:`pid_law` acts on ``v_f``. State
     ``[v_f, integral, derivative, x_prev]``; ``integral`` preloads the integrator.
+    Parameters ``[dt / (T_s + dt), reference, PID coefficients]`` (kernel inputs).
     """
-    a = period / (sensor_lag + period)
+    values = (period / (sensor_lag + period), reference, *coefficients(gains, period))
 
-    def update(state, signals):
+    def update(state, signals, parameters=values):
+        a, r, *pid = parameters
         filtered = state[0] + a * (signals[0] - state[0])
-        u, nxt = pid_law(gains, period, state[1:], reference, filtered)
+        u, nxt = pid_law(gains, period, state[1:], r, filtered, values=pid)
         return [u], [filtered, *nxt]
 
     def initial(signals):
         return np.array([signals[0], integral, 0.0, reference - signals[0]], dtype=float)
 
-    return TracedLaw("bus_voltage_pid", period, ("bus_voltage",), ("throttle_cmd",), 4, update, initial)
+    return TracedLaw("bus_voltage_pid", period, ("bus_voltage",), ("throttle_cmd",), 4, update, initial, values)
 
 
 # --- buck converter cascade (sec. 5.4.1) -----------------------------------------------
@@ -238,11 +240,13 @@ def buck_cascade_controller(converter: dcdc.ConverterParams, rig: rigs.BuckCasca
     current = PIDGains.from_design(design.current, u_min=0.0, u_max=1.0)
     ts = rig.sample_time
     duty0 = rigs.buck_duty(converter, rig, v_ref, i_start)
+    values = (v_ref, *coefficients(voltage, ts), *coefficients(current, ts))
+    split = 1 + len(coefficients(voltage, ts))
 
-    def update(state, signals):
+    def update(state, signals, parameters=values):
         v, i = signals
-        i_ref, sv = pid_law(voltage, ts, state[:3], v_ref, v)
-        duty, si = pid_law(current, ts, state[3:], i_ref, i)
+        i_ref, sv = pid_law(voltage, ts, state[:3], parameters[0], v, values=parameters[1:split])
+        duty, si = pid_law(current, ts, state[3:], i_ref, i, values=parameters[split:])
         return [duty, i_ref], [*sv, *si]
 
     def initial(signals):
@@ -250,7 +254,7 @@ def buck_cascade_controller(converter: dcdc.ConverterParams, rig: rigs.BuckCasca
         return [i_start, 0.0, v_ref - v, duty0, 0.0, i_start - i]
 
     return TracedLaw("buck_cascade", ts, ("output_voltage_measured", "inductor_current_measured"),
-                      ("duty", "current_reference"), 6, update, initial)
+                      ("duty", "current_reference"), 6, update, initial, values)
 
 
 # --- centralised load sharing (sec. 5.4.2) ---------------------------------------------
@@ -306,14 +310,15 @@ def load_sharing_controller(design: do.Design, rig: rigs.LoadSharingRig, n: int,
     """
     gains = PIDGains.from_design(design, u_min=rig.reference_min, u_max=rig.reference_max)
     ts = rig.sample_time
+    values = (v_ref, *coefficients(gains, ts))
 
-    def update(state, signals):
-        u, nxt = pid_law(gains, ts, state, v_ref, signals[0])
+    def update(state, signals, parameters=values):
+        u, nxt = pid_law(gains, ts, state, parameters[0], signals[0], values=parameters[1:])
         return [u] * n, list(nxt)
 
     return TracedLaw("load_sharing", ts, ("bus_voltage_measured",),
                       tuple(f"converter_ref_{k}" for k in range(1, n + 1)), 3, update,
-                      lambda signals: [start_reference, 0.0, v_ref - signals[0]])
+                      lambda signals: [start_reference, 0.0, v_ref - signals[0]], values)
 
 
 # --- multirotor rate and attitude (sec. 5.5) -------------------------------------------

@@ -109,31 +109,48 @@ class PID:
         return float(u)
 
 
+def coefficients(gains: PIDGains, dt: float) -> tuple[float, ...]:
+    """The numbers one sample of :func:`pid_law` uses, computed once:
+    ``(K_p, K_p T_d / (T_f + dt), T_f / (T_f + dt), dt K_p / T_i, min(1, dt / T_t), K_ff, u_min, u_max)``.
+
+    A traced law passes them as kernel inputs (``TracedLaw.parameters``), so that laws
+    differing only in their gains share one compiled kernel.
+    """
+    derivative = (gains.kp * gains.td / (gains.tf + dt), gains.tf / (gains.tf + dt)) if gains.td > 0 else (0.0, 0.0)
+    integral = (0.0, 0.0)
+    if math.isfinite(gains.ti):
+        tracking = 1.0 if gains.tracking_time <= dt else dt / gains.tracking_time  # T_t may underflow to 0
+        integral = (dt * gains.kp / gains.ti, tracking)
+    return (gains.kp, *derivative, *integral, gains.kff, gains.u_min, gains.u_max)
+
+
 def pid_law(gains: PIDGains, dt: float, state: Sequence[Any], reference: Any, measurement: Any,
-            feedforward: Any = 0.0) -> tuple[Any, tuple[Any, Any, Any]]:
+            feedforward: Any = 0.0, values: Sequence[Any] | None = None) -> tuple[Any, tuple[Any, Any, Any]]:
     """One sample of the discrete PID (equations in :mod:`hybriddesign.control.pid`).
 
     Parameters
     ----------
-    gains : the PID gains and limits (numbers).
+    gains : the PID gains and limits (numbers); with ``values`` given, only their structure
+        (form, whether there is derivative and integral action) is read.
     dt : sample time [s].
     state : ``(integral, derivative, x_prev)``: integrator and filtered-derivative
         states and the previous P/D signal ``x`` (``r - y`` in the ``"pid"`` form,
         ``-y`` in ``"i_pd"``). Start ``x_prev`` at the first ``x`` for no derivative kick.
     reference, measurement, feedforward : this sample's signals (floats or CasADi).
+    values : :func:`coefficients` of ``gains`` (default), or symbols standing for them.
 
     Returns
     -------
     ``(u, (integral, derivative, x))``: the saturated output and the next state.
     """
+    kp, kd, decay, ki, tracking, kff, u_min, u_max = coefficients(gains, dt) if values is None else values
     integral, derivative, x_prev = state
     error = reference - measurement
     x = error if gains.form == "pid" else -measurement
     if gains.td > 0:
-        derivative = (gains.tf * derivative + gains.kp * gains.td * (x - x_prev)) / (gains.tf + dt)
-    v = gains.kp * x + integral + derivative + gains.kff * reference + feedforward
-    u = ops.hard_min(ops.hard_max(v, gains.u_min), gains.u_max)
+        derivative = decay * derivative + kd * (x - x_prev)
+    v = kp * x + integral + derivative + kff * reference + feedforward
+    u = ops.hard_min(ops.hard_max(v, u_min), u_max)
     if math.isfinite(gains.ti):
-        tracking = 1.0 if gains.tracking_time <= dt else dt / gains.tracking_time  # T_t may underflow to 0
-        integral = integral + (dt * gains.kp / gains.ti * error + tracking * (u - v))
+        integral = integral + (ki * error + tracking * (u - v))
     return u, (integral, derivative, x)

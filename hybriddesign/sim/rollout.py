@@ -72,8 +72,9 @@ def roll_out(step_fn: ca.Function, carry0: np.ndarray, w: np.ndarray, n_steps: i
 
     Chunks are :data:`CHUNK_STEPS` long, or the host laws' common period when there are
     host laws (``sampler`` samples them before each chunk). On a solver exception, that
-    chunk runs step by step up to the failure. Returns ``(logs, carry, events)``: one
-    log column per step done and the carry after the last.
+    chunk runs step by step up to the failure. Returns ``(logs, carry, events, kernel_s)``:
+    one log column per step done, the carry after the last, and the CPU seconds spent in
+    the compiled chunks (the rest of the roll-out is Python and copies).
     """
     size = min(sampler.period if sampler else CHUNK_STEPS, n_steps)
     carry_sym = ca.MX.sym("carry", carry0.size)
@@ -89,25 +90,27 @@ def roll_out(step_fn: ca.Function, carry0: np.ndarray, w: np.ndarray, n_steps: i
         buffer.set_arg(i, memoryview(array))
     for i, array in enumerate((carry, log)):
         buffer.set_res(i, memoryview(array))
-    logs = []
+    logs, kernel_s = [], 0.0
     for first in range(0, n_steps, size):
         event = sampler(first, start, w) if sampler else None
         if event is not None:
-            return (np.hstack(logs) if logs else np.zeros((step_fn.size1_out(1), 0))), start, [event]
+            return (np.hstack(logs) if logs else np.zeros((step_fn.size1_out(1), 0))), start, [event], kernel_s
         done = min(size, n_steps - first)
         w_chunk[:done] = w[:, first:first + done].T
         w_chunk[done:] = w[:, n_steps - 1]  # padding after the end, discarded
+        started = time.process_time()
         try:
             trigger()
         except RuntimeError:
-            return _step_by_step(step_fn, start.copy(), w, first, first + done, t, logs)
+            return (*_step_by_step(step_fn, start.copy(), w, first, first + done, t, logs), kernel_s)
+        kernel_s += time.process_time() - started
         if done < size:  # the carry after the last real step
             carry[:] = np.asarray(step_fn.mapaccum("rest", done)(start, w[:, first:first + done])[0])[:, -1]
         start[:] = carry
         logs.append(log[:done].T.copy())
         if not healthy(logs[-1]):
             break
-    return np.hstack(logs), start, []
+    return np.hstack(logs), start, [], kernel_s
 
 
 def _step_by_step(step_fn, carry, w, first, last, t, logs):

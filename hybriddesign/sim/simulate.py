@@ -60,7 +60,9 @@ solver failure. The frame then holds the rows before the event.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -87,7 +89,11 @@ class SimResult:
     disturbance and output (a name used twice gets its kind appended to the later
     one: ``level_output``). ``events``: empty for a complete run. ``settings``:
     integrator, step, JIT status and compiler ``flags``, whether the compiled kernel came from the cache
-    (``kernel_cached``, ``None`` without JIT), build (with compilation) and run wall times [s]. ``diagnostics``: per
+    (``kernel_cached``, ``None`` without JIT), build (with compilation) and run wall times [s], and a profile:
+    ``instructions`` per step of the closed-loop kernel (``None`` unless compilable) and CPU seconds
+    (:func:`cpu_s`) of building its expression (``trace_cpu_s``), of the cache look-up and compilation
+    (``compile_cpu_s``), of the run (``run_cpu_s``) and of its part inside the compiled chunks
+    (``kernel_cpu_s``; the rest is Python and copies). ``diagnostics``: per
     host law, a DataFrame indexed by ``time_s`` of its calls (``call_s`` wall time and
     what the law reported: status, iterations, ...).
     """
@@ -170,17 +176,18 @@ def _step_integrator(plant: Plant, method: str, h: float, newton_iterations: int
 def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
     """One simulation step as a Function ``(carry, w) -> (carry_next, log)``, and ``measure``.
 
-    ``carry = [x; written inputs; controller states; last sub-step increment; p]``,
-    ``w = [channels; update flags]``,
+    ``carry = [x; written inputs; controller states; last sub-step increment; p; law parameters]``,
+    ``w = [channels; update flags]``; the laws' ``parameters`` are kernel inputs, not constants,
     ``log = [x; u; y; max step residual]`` at the start of the step, ``u`` as sampled then;
     ``measure(carry, w)`` is that log row without the integration (the record's last row).
     """
     nx, nw, npar = len(plant.states), len(layout.written), len(plant.parameters)
-    ns = sum(c.state_size for c in controllers)
-    carry = sym.sym("carry", nx + nw + ns + nx + npar)
+    ns, nq = sum(c.state_size for c in controllers), sum(len(c.parameters) for c in controllers)
+    carry = sym.sym("carry", nx + nw + ns + nx + npar + nq)
     w = sym.sym("w", len(layout.channels) + len(controllers))
     x, held, cs = carry[:nx], carry[nx:nx + nw], carry[nx + nw:nx + nw + ns]
-    dx, p = carry[nx + nw + ns:nx + nw + ns + nx], carry[nx + nw + ns + nx:]
+    dx, p = carry[nx + nw + ns:nx + nw + ns + nx], carry[nx + nw + ns + nx:nx + nw + ns + nx + npar]
+    q = carry[nx + nw + ns + nx + npar:]
     channel = {n: w[i] for i, n in enumerate(layout.channels)}
     flags = w[len(layout.channels):]
     value = {n: held[i] for i, n in enumerate(layout.written)}
@@ -189,10 +196,12 @@ def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
     y = plant.output(x, inputs(), p, d)
     measured = {**channel, **{n: x[i] for i, n in enumerate(plant.states)},
                 **{n: y[i] for i, n in enumerate(plant.outputs)}}
-    new_states = []
+    new_states, start = [], 0
     for k, c in enumerate(controllers):
         state = cs[layout.state_slices[k]]
-        outs, nxt = c.update([state[i] for i in range(c.state_size)], [measured[r] for r in c.reads])
+        parameters = [[q[start + i] for i in range(len(c.parameters))]] if c.parameters else []
+        start += len(c.parameters)
+        outs, nxt = c.update([state[i] for i in range(c.state_size)], [measured[r] for r in c.reads], *parameters)
         for name, out in zip(c.writes, outs):
             value[name] = ca.if_else(flags[k], out, value[name])
         new_states.append(ca.if_else(flags[k], ca.vertcat(*nxt), state))
@@ -203,7 +212,7 @@ def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
         x_prev = x_next
         x_next, res = integrate(x_prev, u, p, d, dx)
         dx, worst = x_next - x_prev, ca.fmax(worst, res)
-    carry_next = ca.vertcat(x_next, *[value[n] for n in layout.written], *new_states, dx, p)
+    carry_next = ca.vertcat(x_next, *[value[n] for n in layout.written], *new_states, dx, p, q)
     log = ca.vertcat(x, u, plant.output(x, u, p, d), worst)
     outputs = [carry_next, log]
     if sym is ca.SX:  # merge the subexpressions shared by outputs, Newton iterations, Jacobians
@@ -218,23 +227,41 @@ BUILDS = {("-O0",): (4e-5, 1.9e-9), ("-O1",): (1.6e-4, 6e-10)}  # flags -> (comp
 VM_S_PER_OP = 5e-9  # the CasADi virtual machine, per instruction and step
 
 
+def cpu_s() -> float:
+    """CPU seconds of this process and its finished children (the C compiler): timings that a loaded machine slows less."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def _choose_flags(fn: ca.Function, n_steps: int, expression: str) -> tuple[str, ...] | None:
     """The compiler flags of the fastest way to run ``n_steps`` of ``fn``, or None for the virtual machine.
 
     Each build costs its run time plus, unless the kernel cache holds it, its compile
     time (:data:`BUILDS`): a short horizon runs in the virtual machine or at ``-O0``, a
     long one compiles at ``-O1``, and a cached kernel is used when that is cheapest.
+    A build's compile time is reduced by the run time it would have saved on the earlier
+    runs of the same kernel in this process (ski rental): the points of a sweep, which
+    share one kernel (parameters and controller gains are its inputs), run in the
+    virtual machine until it has cost as much as compiling, then compile once.
     ``expression`` is ``fn.serialize()``.
     """
     ops = fn.n_instructions()
-    cost: dict[tuple[str, ...] | None, float] = {None: n_steps * ops * VM_S_PER_OP}
+    run = {None: n_steps * ops * VM_S_PER_OP, **{f: n_steps * ops * r for f, (_, r) in BUILDS.items()}}
+    saved = _SAVED.setdefault(hashlib.sha256(expression.encode()).hexdigest(), {})
+    cost = dict(run)
     try:
-        for flags, (compile_s, run_s) in BUILDS.items():
-            cached = cache.cached(fn, flags, expression)
-            cost[flags] = ops * ((0.0 if cached else compile_s) + n_steps * run_s)
+        for flags, (compile_s, _) in BUILDS.items():
+            if not cache.cached(fn, flags, expression):
+                cost[flags] += max(0.0, ops * compile_s - saved.get(flags, 0.0))
     except RuntimeError:  # no compiler
         return None
-    return min(cost, key=cost.__getitem__)
+    choice = min(cost, key=cost.__getitem__)
+    for flags in BUILDS:
+        saved[flags] = saved.get(flags, 0.0) + max(0.0, run[choice] - run[flags])
+    return choice
+
+
+_SAVED: dict[str, dict] = {}  # expression digest -> {flags: run seconds that build would have saved so far}
 
 
 def _compile(fn: ca.Function, flags: tuple[str, ...] | None, expression: str,
@@ -342,20 +369,23 @@ def simulate(
     if jit and not codegen:
         notes.append(f"jit needs a fixed-step method with newton_iterations set; ran {method} in the virtual machine")
         jit = False
-    built = time.perf_counter()
+    built, cpu = time.perf_counter(), cpu_s()
     traced = [c for c in controllers if isinstance(c, TracedLaw)]
     hosts = [c for c in controllers if isinstance(c, HostLaw)]
     layout = _layout(plant, traced, hosts, step)
     sym = ca.SX if codegen else ca.MX
     integrate = _step_integrator(plant, method, step / substeps, newton_iterations, rtol, sym)
     step_fn, measure = _closed_loop_step(plant, traced, layout, integrate, substeps, sym)
+    traced_cpu, instructions = cpu_s() - cpu, step_fn.n_instructions() if codegen else None
     n_steps = max(1, int(round(t_end / step)))
     expression = step_fn.serialize() if codegen else ""  # serialised once: the cache keys of every build
     if jit is None and codegen:
         build = _choose_flags(step_fn, n_steps, expression)
     else:
         build = cache.FLAGS if jit else None
+    compiled = cpu_s()
     step_fn, hit = _compile(step_fn, build, expression, notes)
+    compiled = cpu_s() - compiled
     jit = build is not None
     t = np.arange(n_steps + 1) * step
     u0 = dict(u0 or {})
@@ -368,15 +398,15 @@ def simulate(
     carry0 = _initial_carry(plant, x0, traced, layout, channels[:, 0], u0, p, setpoints)
     built = time.perf_counter() - built
 
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), cpu_s()
     w = np.vstack([channels, flags])
     sampler = HostSampler(plant, hosts, layout.channels, layout.host_ratios, measure, t) if hosts else None
-    logs, carry, events = roll_out(step_fn, carry0, w, n_steps, t, _health_check(plant, limits, residual_limit),
-                                    sampler)
+    logs, carry, events, kernel_cpu = roll_out(step_fn, carry0, w, n_steps, t,
+                                              _health_check(plant, limits, residual_limit), sampler)
     if sampler and not events:  # the last row shows the inputs sampled at its time, as every row does
         events = [e for e in [sampler(logs.shape[1], carry, w)] if e is not None]
     logs = np.hstack([logs, np.asarray(measure(carry, w[:, logs.shape[1]]))])
-    run = time.perf_counter() - started
+    run, run_cpu = time.perf_counter() - started, cpu_s() - cpu
 
     nx, nu = len(plant.states), len(plant.inputs)
     rows = logs.shape[1]
@@ -389,7 +419,8 @@ def simulate(
         events = [found[1]]  # earlier than any solver failure, which ends the record
     settings = dict(method=method, step_s=step, substeps=substeps, newton_iterations=newton_iterations,
                     jit=jit and not notes, flags=list(build or []), kernel_cached=hit, build_s=built, run_s=run,
-                    notes=notes)
+                    instructions=instructions, trace_cpu_s=traced_cpu, compile_cpu_s=compiled, run_cpu_s=run_cpu,
+                    kernel_cpu_s=kernel_cpu, notes=notes)
     return SimResult(frame, events, settings, sampler.frames() if sampler else {})
 
 
@@ -420,7 +451,7 @@ def _health_check(plant: Plant, limits: Mapping[str, tuple[float, float]], resid
 
 
 def _initial_carry(plant, x0, controllers, layout, channels0, u0, p, setpoints=()) -> np.ndarray:
-    """``[x0; held inputs; controller states; 0 increment; p]``, each law started from its first sample."""
+    """``[x0; held inputs; controller states; 0 increment; p; law parameters]``, each law started from its first sample."""
     x = plant.pack("states", x0)
     known = set(layout.written) | {n for n in plant.inputs if n in layout.channels} | set(setpoints)
     unknown = [n for n in u0 if n not in known]
@@ -433,4 +464,5 @@ def _initial_carry(plant, x0, controllers, layout, channels0, u0, p, setpoints=(
     y = dict(zip(plant.outputs, np.asarray(plant.output(x, u, p, d)).ravel()))
     signals = {**channel, **dict(zip(plant.states, x)), **y}
     states = [np.asarray(c.initial([signals[r] for r in c.reads]), dtype=float).ravel() for c in controllers]
-    return np.concatenate([x, held, *states, np.zeros(x.size), p])
+    laws = np.array([v for c in controllers for v in c.parameters], dtype=float)
+    return np.concatenate([x, held, *states, np.zeros(x.size), p, laws])
