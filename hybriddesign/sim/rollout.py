@@ -77,18 +77,14 @@ def roll_out(step_fn: ca.Function, carry0: np.ndarray, w: np.ndarray, n_steps: i
     the compiled chunks (the rest of the roll-out is Python and copies).
     """
     size = min(sampler.period if sampler else CHUNK_STEPS, n_steps)
-    carry_sym = ca.MX.sym("carry", carry0.size)
-    w_sym = ca.MX.sym("w", w.shape[0], size)
-    carries, log_sym = step_fn.mapaccum("closed_loop", size)(carry_sym, w_sym)
-    chunk = ca.Function("chunk", [carry_sym, w_sym], [carries[:, -1], log_sym])
     # Call through a buffer: arguments and results in numpy memory, no DM conversions.
     # CasADi is column-major, so a C-order (steps, rows) array is the (rows, steps) matrix.
-    buffer, trigger = chunk.buffer()
-    start, w_chunk, carry = carry0.copy(), np.empty((size, w.shape[0])), np.empty(carry0.size)
+    buffer, trigger = _chunk(step_fn, carry0.size, w.shape[0], size).buffer()
+    start, w_chunk, carries = carry0.copy(), np.empty((size, w.shape[0])), np.empty((size, carry0.size))
     log = np.empty((size, step_fn.size1_out(1)))
     for i, array in enumerate((start, w_chunk)):
         buffer.set_arg(i, memoryview(array))
-    for i, array in enumerate((carry, log)):
+    for i, array in enumerate((carries, log)):
         buffer.set_res(i, memoryview(array))
     logs, kernel_s = [], 0.0
     for first in range(0, n_steps, size):
@@ -104,13 +100,27 @@ def roll_out(step_fn: ca.Function, carry0: np.ndarray, w: np.ndarray, n_steps: i
         except RuntimeError:
             return (*_step_by_step(step_fn, start.copy(), w, first, first + done, t, logs), kernel_s)
         kernel_s += time.process_time() - started
-        if done < size:  # the carry after the last real step
-            carry[:] = np.asarray(step_fn.mapaccum("rest", done)(start, w[:, first:first + done])[0])[:, -1]
-        start[:] = carry
+        start[:] = carries[done - 1]  # the carry after the last real step
         logs.append(log[:done].T.copy())
         if not healthy(logs[-1]):
             break
     return np.hstack(logs), start, [], kernel_s
+
+
+def _chunk(step_fn: ca.Function, n_carry: int, n_w: int, size: int) -> ca.Function:
+    """``(carry, w) -> (carries, logs)`` over ``size`` steps: the carry after each step and its log.
+
+    A ``mapaccum`` of ``size`` steps costs time in proportion to ``size`` to build (22 ms
+    for 2000 steps); a mapaccum of blocks, each a mapaccum of about ``sqrt(size)`` steps,
+    runs the same steps in the same order and builds in a fraction of that.
+    """
+    inner = max(k for k in range(1, math.isqrt(size) + 1) if size % k == 0)
+    carry, w = ca.MX.sym("carry", n_carry), ca.MX.sym("w", n_w, inner)
+    carries, logs = step_fn.mapaccum("steps", inner)(carry, w)
+    block = ca.Function("block", [carry, w], [carries[:, -1], carries, logs])
+    carry, w = ca.MX.sym("carry", n_carry), ca.MX.sym("w", n_w, size)
+    _, carries, logs = block.mapaccum("blocks", size // inner)(carry, w)
+    return ca.Function("chunk", [carry, w], [carries, logs])
 
 
 def _step_by_step(step_fn, carry, w, first, last, t, logs):
