@@ -10,8 +10,13 @@
 Run: ``python -m benchmarks.simulation``. Each row names the integrator settings.
 ``--json`` prints the end-to-end real-time factors (set-up and compilation included,
 cold and warm kernel cache, JIT and optimisation level chosen by ``simulate``; medians
-of ``--repeat`` runs, wall and CPU seconds, compiler processes included) and the
-ratio against the same passive mission as a per-step scipy BDF loop.
+of ``--repeat`` runs, wall and CPU seconds, compiler processes included), the ratio
+against the same passive mission as a per-step scipy BDF loop, and the profile of each
+case: integrator, step, step count, Newton iterations, instructions per step, kernel CPU
+per step and per instruction, library size and compiler (``<case>_<key>``), and per run
+kind (cold, compile_run, warm) the CPU seconds of set-up (plant, steady state, design),
+tracing the kernel, compilation, the run and its part in the kernel, and the Python
+time per output sample.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from hybriddesign.powertrain import topologies as T
 from hybriddesign.sim import cache, metrics, profiles
 from hybriddesign.sim.profiles import sample
 from hybriddesign.control.laws import TracedLaw, pid_controller
+from hybriddesign.sim import simulate as sim
 from hybriddesign.sim.simulate import cpu_s, simulate
 
 NO_LOAD = {"load_current": 0.0, "load_conductance": 0.0}
@@ -87,11 +93,11 @@ def passive_case(period: float = 0.01, **integrator):
 def passive_scipy_bdf(period: float = 0.01, t_end: float = 600.0):
     """The passive mission as a per-step loop: the PID in Python, ``solve_ivp(BDF)`` over each step.
 
-    Returns the final states (by name) and the wall time [s], set-up included.
+    Returns the final states (by name) and the wall and CPU times [s], set-up included.
     """
     from scipy.integrate import solve_ivp
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), cpu_s()
     plant, x0, pid, profile, u0 = passive_setup(period)
     x, p = plant.pack("states", x0), plant.p0
     t = np.arange(int(round(t_end / period)) + 1) * period
@@ -107,7 +113,7 @@ def passive_scipy_bdf(period: float = 0.01, t_end: float = 600.0):
         outs, state = pid.update(list(state), [float(plant.output(x, u, p, d[:, n])[bus])])
         u[k] = float(outs[0])
         x = solve_ivp(rhs, (t[n], t[n + 1]), x, method="BDF", jac=jac, args=(n,), rtol=1e-6, atol=1e-8).y[:, -1]
-    return dict(zip(plant.states, x)), time.perf_counter() - start
+    return dict(zip(plant.states, x)), time.perf_counter() - start, cpu_s() - cpu
 
 
 def semi_active_case(period: float = 1e-3, **integrator):
@@ -198,13 +204,43 @@ def kernel_cache(folder: Path):
 
 
 def _timed(case, jit, integrator) -> tuple[float, float, dict]:
+    """Wall and CPU seconds of one run and its settings, as a fresh process would run it (no kernel history)."""
+    sim.SAVED.clear()
     start, cpu = time.perf_counter(), cpu_s()
     run = case(**integrator, jit=jit)
-    return time.perf_counter() - start, cpu_s() - cpu, run.settings
+    return time.perf_counter() - start, cpu_s() - cpu, {**run.settings, "rows": len(run.frame)}
+
+
+PROFILE = ("trace_cpu_s", "compile_cpu_s", "run_cpu_s", "kernel_cpu_s")
+
+
+def _profile(label: str, timings: list) -> dict:
+    """Medians of a run kind's CPU profile: set-up (plant, steady state, design), tracing, compilation,
+    kernel, Python per output sample."""
+    settings = [t[2] for t in timings]
+    out = {f"{label}_{k}": statistics.median(s[k] for s in settings) for k in PROFILE}
+    out[f"{label}_setup_cpu_s"] = statistics.median(t[1] - sum(t[2][k] for k in PROFILE[:3]) for t in timings)
+    out[f"{label}_python_us_per_sample"] = statistics.median(
+        1e6 * (s["run_cpu_s"] - s["kernel_cpu_s"]) / s["rows"] for s in settings)
+    return out
+
+
+def kernel_profile(settings: dict, folder: Path) -> dict:
+    """What one step costs: integrator, step count, instructions, kernel CPU per step and per instruction,
+    the compiled library's size and the compiler."""
+    steps = settings["rows"] - 1
+    libraries = sorted(folder.glob("*.so"))
+    return {"method": settings["method"], "step_s": settings["step_s"], "steps": steps,
+            "substeps": settings["substeps"], "newton_iterations": settings["newton_iterations"],
+            "instructions_per_step": settings["instructions"],
+            "kernel_us_per_step": 1e6 * settings["kernel_cpu_s"] / steps,
+            "kernel_ns_per_instruction": 1e9 * settings["kernel_cpu_s"] / steps / settings["instructions"],
+            "library_kb": libraries[0].stat().st_size / 1e3 if libraries else None,
+            "compiler": " ".join(cache.compiler()[1:])}
 
 
 def end_to_end(case, horizon: float, repeat: int, **integrator) -> dict:
-    """Wall and CPU times [s] and real-time factors of ``case``, set-up and compilation included.
+    """Wall and CPU times [s] and real-time factors of ``case``, set-up and compilation included, and the profile.
 
     Cold: each of ``repeat`` runs in an empty kernel cache, JIT and flags chosen by
     ``simulate``; then one ``jit=True`` run fills a cache (``compile_run``); warm:
@@ -219,10 +255,12 @@ def end_to_end(case, horizon: float, repeat: int, **integrator) -> dict:
         with kernel_cache(Path(tmp) / "warm"):
             runs["compile_run"].append(_timed(case, True, integrator))
             runs["warm"] += [_timed(case, None, integrator) for _ in range(repeat)]
+        out.update(kernel_profile(runs["warm"][-1][2], Path(tmp) / "warm"))
     for label, timings in runs.items():
         out[f"{label}_s"] = statistics.median(t[0] for t in timings)
         out[f"{label}_cpu_s"] = statistics.median(t[1] for t in timings)
         out[f"{label}_flags"] = " ".join(timings[-1][2]["flags"]) or "virtual machine"
+        out.update(_profile(label, timings))
     out["cold_realtime_x"], out["warm_realtime_x"] = horizon / out["cold_s"], horizon / out["warm_s"]
     out["cold_cpu_realtime_x"], out["warm_cpu_realtime_x"] = horizon / out["cold_cpu_s"], horizon / out["warm_cpu_s"]
     return out
@@ -236,11 +274,13 @@ def summary(repeat: int) -> dict:
     fixed = dict(method="radau2", newton_iterations=3)
     passive = end_to_end(passive_case, 600.0, repeat, **fixed)
     semi = end_to_end(semi_active_case, 10.0, repeat, **fixed)
-    _, bdf_s = passive_scipy_bdf(t_end=BDF_HORIZON_S)
+    _, bdf_s, bdf_cpu_s = passive_scipy_bdf(t_end=BDF_HORIZON_S)
     out = {f"passive_{k}": v for k, v in passive.items()} | {f"semi_active_{k}": v for k, v in semi.items()}
     ratio = (bdf_s / BDF_HORIZON_S) / (passive["warm_s"] / 600.0)  # per simulated second
+    cpu_ratio = (bdf_cpu_s / BDF_HORIZON_S) / (passive["warm_cpu_s"] / 600.0)
     return {**out, "passive_scipy_bdf_horizon_s": BDF_HORIZON_S, "passive_scipy_bdf_s": bdf_s,
-            "passive_vs_scipy_bdf_ratio": ratio, "runs": repeat, "load_average": load_average()}
+            "passive_vs_scipy_bdf_ratio": ratio, "passive_vs_scipy_bdf_cpu_ratio": cpu_ratio, "runs": repeat,
+            "load_average": load_average()}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -104,6 +104,8 @@ def test_one_kernel_serves_every_gain_of_a_traced_pid():
 
     first, second = run(2.0, 1.0, True), run(0.5, 2.0, True)
     assert first.settings["kernel_cached"] is False and second.settings["kernel_cached"] is True
+    assert first.settings["instructions"] == second.settings["instructions"] > 0
+    assert 0 <= second.settings["kernel_cpu_s"] <= second.settings["run_cpu_s"]
     in_vm = run(0.5, 2.0, False)  # the same gains traced as inputs in the virtual machine
     np.testing.assert_allclose(second.frame.to_numpy(), in_vm.frame.to_numpy(), rtol=1e-12, atol=1e-12)
     assert second.frame["y"].iloc[-1] == pytest.approx(2.0, abs=0.05)  # the second set-point reached the kernel

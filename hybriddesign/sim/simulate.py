@@ -247,7 +247,7 @@ def _choose_flags(fn: ca.Function, n_steps: int, expression: str) -> tuple[str, 
     """
     ops = fn.n_instructions()
     run = {None: n_steps * ops * VM_S_PER_OP, **{f: n_steps * ops * r for f, (_, r) in BUILDS.items()}}
-    saved = _SAVED.setdefault(hashlib.sha256(expression.encode()).hexdigest(), {})
+    saved = SAVED.setdefault(hashlib.sha256(expression.encode()).hexdigest(), {})
     cost = dict(run)
     try:
         for flags, (compile_s, _) in BUILDS.items():
@@ -261,7 +261,8 @@ def _choose_flags(fn: ca.Function, n_steps: int, expression: str) -> tuple[str, 
     return choice
 
 
-_SAVED: dict[str, dict] = {}  # expression digest -> {flags: run seconds that build would have saved so far}
+# expression digest -> {flags: run seconds that build would have saved so far}; a fresh process starts empty
+SAVED: dict[str, dict] = {}
 
 
 def _compile(fn: ca.Function, flags: tuple[str, ...] | None, expression: str,
@@ -353,7 +354,8 @@ def simulate(
         cache (:mod:`hybriddesign.sim.cache`; falls back to the CasADi virtual machine,
         with a note in ``settings``, if compilation fails) with ``cache.FLAGS``. ``None``:
         the cheapest of the virtual machine, ``-O0`` and ``-O1`` for the horizon, a
-        build's compilation counted unless the cache holds it (:func:`_choose_flags`;
+        build's compilation counted unless the cache holds it, less what the build would
+        have saved on this kernel's earlier runs in the process (:func:`_choose_flags`;
         fixed-step methods with ``newton_iterations`` only).
     residual_limit : largest accepted implicit-step residual, relative to ``1 + |x|_inf``.
     parameters : values of the plant's exposed parameters (default its nominal ``p0``).
