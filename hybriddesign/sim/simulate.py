@@ -229,8 +229,8 @@ VM_S_PER_OP = 5e-9  # the CasADi virtual machine, per instruction and step
 
 def cpu_s() -> float:
     """CPU seconds of this process and its finished children (the C compiler): timings that a loaded machine slows less."""
-    t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
+    children = os.times()
+    return time.process_time() + children.children_user + children.children_system
 
 
 def _choose_flags(fn: ca.Function, n_steps: int, expression: str) -> tuple[str, ...] | None:
