@@ -61,13 +61,18 @@ def implicit_residual(plant: Plant, method: str, h: float, sym=ca.SX) -> ca.Func
                        ["Z", "x", "u", "p", "d"], ["residual"])
 
 
-def newton_step(plant: Plant, method: str, h: float, iterations: int, sym=ca.SX) -> ca.Function:
+def newton_step(plant: Plant, method: str, h: float, iterations: int, sym=ca.SX,
+                sparse_qr: bool = False) -> ca.Function:
     """``(x, u, p, d, dx) -> (x_next, scaled residual)`` by ``iterations`` unrolled Newton steps.
 
     ``dx`` is the previous step's increment: Newton starts from the linear extrapolation
     ``x + c_i dx`` at each stage time, which halves the iterations needed on smooth
     stretches. The residual is scaled by ``1 + |x|_inf``: a caller checks it, so an
-    unconverged step is detected, not silent.
+    unconverged step is detected, not silent. ``sparse_qr`` (SX only): solve each Newton
+    system by a sparse Householder QR in a fill-reducing column order, stable without
+    pivoting on values (on the 14 x 14 Radau Jacobian of the passive plant, 80 non-zeros,
+    1.6 k instructions against 3.7 k for ``ca.solve``; the simulator's choice). The
+    default, ``ca.solve``, differs from it by rounding only (the shipped fits used it).
     """
     residual = implicit_residual(plant, method, h, sym)
     x, u, p, d = _symbols(plant, sym)
@@ -78,19 +83,10 @@ def newton_step(plant: Plant, method: str, h: float, iterations: int, sym=ca.SX)
     jac = ca.Function("residual_jac", [z, x, u, p, d], [r, ca.jacobian(r, z)])
     for _ in range(iterations):
         value, J = jac(Z, x, u, p, d)
-        Z = Z - _solve(J, value)
+        Z = Z - (ca.qr_solve(value, *ca.qr_sparse(J)) if sparse_qr and sym is ca.SX else ca.solve(J, value))
     scaled = ca.norm_inf(residual(Z, x, u, p, d)) / (1.0 + ca.norm_inf(x))
     return ca.Function(f"{plant.name}_newton_step", [x, u, p, d, dx], [Z[-len(plant.states):], scaled],
                        ["x", "u", "p", "d", "dx"], ["x_next", "residual"])
-
-
-def _solve(J, b):
-    """``J^-1 b``; on SX by a sparse Householder QR with a fill-reducing column order (stable
-    without pivoting on values; on the 14 x 14 Radau Jacobian of the passive plant, 80 non-zeros,
-    1.6 k instructions against 3.7 k for ``ca.solve``)."""
-    if not isinstance(J, ca.SX):
-        return ca.solve(J, b)
-    return ca.qr_solve(b, *ca.qr_sparse(J))
 
 
 def rootfinder_step(plant: Plant, method: str, h: float, sym=ca.MX) -> ca.Function:

@@ -170,7 +170,7 @@ def _step_integrator(plant: Plant, method: str, h: float, newton_iterations: int
         return ca.Function("integrate", [x, u, p, d, dx], [x_next, ca.DM(0.0)])
     if newton_iterations is None:
         return discretise.rootfinder_step(plant, method, h, sym)
-    return discretise.newton_step(plant, method, h, newton_iterations, sym)
+    return discretise.newton_step(plant, method, h, newton_iterations, sym, sparse_qr=True)
 
 
 def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
