@@ -12,7 +12,11 @@ changes, a trust term around the plan, the slacks (linear and a small quadratic 
 Condensing removes the chain of SoC equalities, along which ADMM iterates converged
 slowly (hundreds of iterations). The sparsity pattern is fixed, so every QP after the
 first updates OSQP's ``P, A, q, u`` values in place (``l`` is constant) and warm-starts from
-the last solution. One zero-copy call of a compiled CasADi Function mapped over the horizon
+the last solution. The rows' magnitudes differ by design (battery, engine and bus voltage
+set the limits' share derivatives), so the QP is equilibrated (:func:`equilibrate`) once, on
+the first QP, and every QP after it is handed to OSQP in those fixed scales with OSQP's own
+scaling off: OSQP re-runs its equilibration on every ``P``/``A`` update otherwise, and
+without any equilibration most of a hover's QPs end at ``max_iter``. One zero-copy call of a compiled CasADi Function mapped over the horizon
 gives every step's limit rows, fuel derivatives and curvature; the build writes only the
 changing entries of preallocated arrays through the patterns' index maps.
 """
@@ -33,6 +37,8 @@ from hybriddesign.control.mpc.objective import LIMITS, Objective
 FUEL_SCALE = 1e-3  # kg: the objective's unit for the solver
 SOC_SCALE = 0.01  # SoC variables in percent
 NL = len(LIMITS)
+OSQP_SETTINGS = {"verbose": False, "eps_abs": 1e-4, "eps_rel": 1e-4, "polishing": False, "max_iter": 4000}
+EQUILIBRATION = 10  # Ruiz iterations of the one equilibration (as OSQP's default scaling)
 
 
 @dataclass
@@ -77,9 +83,9 @@ class EnergyQP:
         self.model, self.objective, self.n, self.trust = model, objective, horizon, float(trust)
         self.slack_curvature = float(slack_curvature)
         self.bounds = (float(model.grid.share[0]), float(model.grid.share[-1]))
-        self.settings = {"verbose": False, "eps_abs": 1e-4, "eps_rel": 1e-4, "polishing": False,
-                         "max_iter": 4000, **dict(settings or {})}
+        self.settings = {**OSQP_SETTINGS, **dict(settings or {}), "scaling": 0}
         self.solver: osqp.OSQP | None = None
+        self.scaled: QP | None = None
         self._patterns()
         self._buffers(model.mapped(("energy_qp", objective, self.trust), horizon, self.stage))
 
@@ -158,23 +164,66 @@ class EnergyQP:
         return qp, self.soc
 
     def solve(self, qp: QP, warm: np.ndarray | None = None) -> tuple[np.ndarray | None, dict[str, Any]]:
-        """OSQP on ``qp``: set up on the first call, then values updated in place; warm-started."""
+        """OSQP on ``qp`` in the scales of the first QP: set up on the first call, then values
+        updated in place; warm-started. The solution and objective are in ``qp``'s units."""
+        if self.solver is None:
+            self._scales(qp)
+        s = self.scaled
+        s.P.data[:] = qp.P.data * self.P_scale
+        s.A.data[:] = qp.A.data * self.A_scale
+        np.multiply(qp.q, self.cost * self.D, out=s.q)
+        np.multiply(qp.u, self.E, out=s.u)
         if self.solver is None:
             self.solver = osqp.OSQP()
-            self.solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **self.settings)
+            self.solver.setup(s.P, s.q, s.A, s.l, s.u, **self.settings)
         else:
-            self.solver.update(q=qp.q, u=qp.u, Px=qp.P.data, Ax=qp.A.data)  # l is constant
+            self.solver.update(q=s.q, u=s.u, Px=s.P.data, Ax=s.A.data)  # l is constant
         if warm is not None:
-            self.solver.warm_start(x=warm)
+            self.solver.warm_start(x=warm / self.D)
         res = self.solver.solve(raise_error=False)
         status = str(res.info.status)
         ok = status in ("solved", "solved inaccurate") and res.x is not None and np.all(np.isfinite(res.x))
-        return (np.asarray(res.x) if ok else None), {"status": status, "success": ok, "iterations": int(res.info.iter),
-                                                   "objective": float(res.info.obj_val), "solve_s": float(res.info.run_time)}
+        return (self.D * res.x if ok else None), {"status": status, "success": ok, "iterations": int(res.info.iter),
+                                                  "objective": float(res.info.obj_val) / self.cost,
+                                                  "solve_s": float(res.info.run_time)}
+
+    def _scales(self, qp: QP) -> None:
+        """The fixed scales from ``qp``: variables ``D``, rows ``E``, cost; per-entry factors of ``P`` and ``A``."""
+        self.D, self.E, self.cost = equilibrate(qp.P, qp.q, qp.A, EQUILIBRATION)
+        columns = [np.repeat(np.arange(m.shape[1]), np.diff(m.indptr)) for m in (qp.P, qp.A)]
+        self.P_scale = self.cost * self.D[qp.P.indices] * self.D[columns[0]]
+        self.A_scale = self.E[qp.A.indices] * self.D[columns[1]]
+        self.scaled = QP(qp.P.copy(), qp.q.copy(), qp.A.copy(), self.E * qp.l, qp.u.copy())
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shares and slacks of a solution."""
         return z[:self.n], z[self.n:]
+
+
+def equilibrate(P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, iterations: int, bounds: tuple = (1e-4, 1e4)
+                ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Ruiz equilibration of the KKT matrix ``[P A'; A 0]`` (``P`` upper triangular) and a cost scale.
+
+    Returns ``D`` (variables), ``E`` (rows) and ``c``: the QP ``c D P D``, ``c D q``, ``E A D``,
+    ``E l``, ``E u`` in ``D``-scaled variables has KKT columns of unit infinity norm and a cost
+    of unit size. Each iteration divides every column and row by the square root of its largest
+    entry (clipped to ``bounds``), then the cost by the larger of ``P``'s mean column norm and ``|q|``.
+    """
+    P = abs(P + P.T - sp.diags(P.diagonal())).tocsc()
+    A, q = abs(A).tocsc(), np.abs(q)
+    D, E, c = np.ones(P.shape[0]), np.ones(A.shape[0]), 1.0
+
+    def norms(m: sp.spmatrix, axis: int) -> np.ndarray:
+        return np.asarray(m.max(axis=axis).todense()).ravel()
+
+    for _ in range(iterations):
+        d = 1.0 / np.sqrt(np.clip(np.maximum(norms(P, 0), norms(A, 0)), *bounds))
+        e = 1.0 / np.sqrt(np.clip(norms(A, 1), *bounds))
+        P, A, q = sp.diags(d) @ P @ sp.diags(d), sp.diags(e) @ A @ sp.diags(d), d * q
+        D, E = D * d, E * e
+        g = 1.0 / float(np.clip(max(norms(P, 0).mean(), q.max()), *bounds))
+        P, q, c = g * P, g * q, g * c
+    return D, E, c
 
 
 def solve_cvxpy(qp: QP, solver: str = "CLARABEL") -> np.ndarray:
