@@ -106,11 +106,22 @@ def test_sqp_on_osqp_reaches_the_ipopt_plan(setup):
 
 def test_a_solver_failure_falls_back_to_the_last_plan_and_is_reported(setup):
     _, model = setup
-    law = LinearMPC(model, Objective(soc_value=0.3), 10, pulsed, settings={"max_iter": 1}, cold_iterations=1,
-                    output="throttle_cmd")
+    law = LinearMPC(model, Objective(soc_value=0.3), 10, pulsed, cold_iterations=1, output="throttle_cmd")
+    law(0.0, {"soc": 0.8, "load_power": 1200.0})
+    plan = law.plan.copy()
+    law.qp.solver.update_settings(max_iter=1)
+    u, diagnostics = law(1.0, {"soc": 0.8, "load_power": 1200.0})
+    assert diagnostics["fallback"] == 1 and diagnostics["status"] == "maximum iterations reached"
+    assert diagnostics["share"] == pytest.approx(plan[0]) and 0.0 < u[0] <= 1.0
+
+
+def test_a_failure_before_any_solved_plan_applies_the_lowest_share_not_the_start_guess(setup):
+    _, model = setup
+    law = LinearMPC(model, Objective(soc_value=0.3), 10, pulsed, share0=0.3, settings={"max_iter": 1},
+                    cold_iterations=1, output="throttle_cmd")
     u, diagnostics = law(0.0, {"soc": 0.8, "load_power": 1200.0})
     assert diagnostics["fallback"] == 1 and diagnostics["status"] == "maximum iterations reached"
-    assert diagnostics["share"] == pytest.approx(0.3) and 0.0 < u[0] <= 1.0
+    assert diagnostics["share"] == model.grid.share[0] and 0.0 < u[0] <= 1.0
 
 
 def test_a_short_forecast_and_a_start_below_the_floor_still_give_a_plan(setup):

@@ -4,7 +4,9 @@ Each call linearises the quasi-static problem (:class:`~.qp.EnergyQP`) along the
 plan shifted by one step, solves that one QP (a real-time iteration), applies the
 first battery share as the bus voltage or throttle that holds it (:meth:`~.model.QuasiStaticModel.setpoint`)
 and keeps the plan for the next call's linearisation and warm start. A failed QP
-applies the last plan's next share and reports the solver's status.
+applies the last solved plan's next share and reports the solver's status; before any QP
+has been solved the lowest share is applied (the engine carries the load, as under the bus
+PID alone), not the guess the first linearisation started from.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ class LinearMPC:
         self.plan = np.full(horizon, float(share0))
         self.applied = float(share0)
         self.warm: np.ndarray | None = None
+        self.solved = False  # a QP has been solved: the plan is a plan, not the start guess
         self.short_forecast = 0
 
     def problem(self, t: float, soc: float) -> tuple[float, np.ndarray, np.ndarray]:
@@ -79,6 +82,9 @@ class LinearMPC:
     def __call__(self, t: float, signals: Mapping[str, float]) -> tuple[list[float], dict[str, Any]]:
         soc, load, floor = self.problem(t, float(signals["soc"]))
         diagnostics = self.optimise(soc, load, floor, self.iterations if self.warm is not None else self.cold_iterations)
+        self.solved = self.solved or bool(diagnostics["success"])
+        if not self.solved:
+            self.plan[:] = self.qp.bounds[0]
         self.applied = float(self.plan[0])
         value = self.model.setpoint(self.output, self.applied, float(signals["load_power"]), soc,
                                     self.objective.throttle_min)
