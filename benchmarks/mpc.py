@@ -7,7 +7,10 @@
     mission), so the figures are the controllers' alone: wall and CPU time per call
     (median, p99, max), OSQP's own time and its median share of the call, iterations, fallbacks. Peers in the same run:
     the same NLP by ipopt (``optim.Problem``) and the same QP by cvxpy/CLARABEL; ratio of
-    medians. Targets: QP median < 0.5 ms, NMPC median < 2 ms.
+    medians. Targets: QP median < 0.5 ms, NMPC median < 2 ms. A third peer, stepped call by
+    call alternately with ``mpc_qp`` on the same mission: the same controller with OSQP
+    re-running its own equilibration on every ``P``/``A`` update (OSQP's default scaling)
+    instead of the energy QP's scales fixed at the first QP.
 (b) ``--fuel``: the ``mpc_vs_pid`` study's five controllers on the full plant through the
     three missions; SoC-corrected fuel of each MPC against PID, rules and DP (target:
     each MPC <= PID and rules, within 2 % of DP, no limit violated).
@@ -23,6 +26,7 @@ import os
 import time
 
 import numpy as np
+import osqp
 
 from benchmarks.machine import describe, table
 from hybriddesign import presets
@@ -30,7 +34,7 @@ from hybriddesign.control.mpc.ltv import LinearMPC
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
 from hybriddesign.control.mpc.objective import Objective
-from hybriddesign.control.mpc.qp import solve_cvxpy
+from hybriddesign.control.mpc.qp import OSQP_SETTINGS, solve_cvxpy
 from hybriddesign.powertrain import topologies as T
 from hybriddesign.sim import harness
 
@@ -51,20 +55,46 @@ def model() -> QuasiStaticModel:
     return QuasiStaticModel.build(topo, hardware, grid, 1.0)
 
 
-def closed_loop(controller, m: QuasiStaticModel, mission: harness.Mission, steps: int) -> dict[str, np.ndarray]:
-    """Per-call wall and CPU times [s], solver times, iterations and fallbacks on the model itself."""
-    soc, out = 0.9, {k: [] for k in ("wall", "cpu", "solve", "iterations", "fallback")}
+def closed_loop(controllers: list, m: QuasiStaticModel, mission: harness.Mission, steps: int
+                ) -> list[dict[str, np.ndarray]]:
+    """Per-call wall and CPU times [s], solver times, iterations and fallbacks of each controller on the
+    model itself (the controllers stepped alternately, each on its own SoC)."""
+    socs = [0.9] * len(controllers)
+    out = [{k: [] for k in ("wall", "cpu", "solve", "iterations", "fallback", "share")} for _ in controllers]
     for k in range(steps):
         t = 60.0 + k * m.h
         load = float(mission.load(t))
-        wall, cpu = time.perf_counter(), time.process_time()
-        _, diagnostics = controller(t, {"soc": soc, "load_power": load})
-        out["wall"].append(time.perf_counter() - wall)
-        out["cpu"].append(time.process_time() - cpu)
-        for key, name in (("solve", "solve_s"), ("iterations", "iterations"), ("fallback", "fallback")):
-            out[key].append(float(diagnostics[name]))
-        soc = float(m.soc_next(soc, diagnostics["share"], load))
-    return {k: np.array(v) for k, v in out.items()}
+        for i, controller in enumerate(controllers):
+            wall, cpu = time.perf_counter(), time.process_time()
+            _, diagnostics = controller(t, {"soc": socs[i], "load_power": load})
+            out[i]["wall"].append(time.perf_counter() - wall)
+            out[i]["cpu"].append(time.process_time() - cpu)
+            for key, name in (("solve", "solve_s"), ("iterations", "iterations"), ("fallback", "fallback"),
+                              ("share", "share")):
+                out[i][key].append(float(diagnostics[name]))
+            socs[i] = float(m.soc_next(socs[i], diagnostics["share"], load))
+    return [{k: np.array(v) for k, v in o.items()} for o in out]
+
+
+def osqp_scaling_peer(controller: LinearMPC) -> LinearMPC:
+    """``controller`` with its QPs handed to OSQP unscaled and OSQP's own scaling re-run on every update."""
+    solver, ready = osqp.OSQP(), []
+
+    def solve(qp, warm=None):
+        if not ready:
+            solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **OSQP_SETTINGS)
+            ready.append(True)
+        else:
+            solver.update(q=qp.q, u=qp.u, Px=qp.P.data, Ax=qp.A.data)
+        if warm is not None:
+            solver.warm_start(x=warm)
+        res = solver.solve(raise_error=False)
+        ok = str(res.info.status) in ("solved", "solved inaccurate")
+        return (np.asarray(res.x) if ok else None), {"status": str(res.info.status), "success": ok,
+                                                   "iterations": int(res.info.iter), "solve_s": float(res.info.run_time)}
+
+    controller.qp.solve = solve
+    return controller
 
 
 def ms(values: np.ndarray) -> dict[str, float]:
@@ -75,13 +105,15 @@ def ms(values: np.ndarray) -> dict[str, float]:
 def step_times(m: QuasiStaticModel, horizon: int, steps: int) -> list[dict]:
     mission, objective = harness.load_mission("pulsed"), Objective(soc_value=0.3)
     rows = []
-    for name, controller in (("mpc_qp", LinearMPC(m, objective, horizon, mission.forecast())),
-                             ("mpc_nl", NonlinearMPC(m, objective, horizon, mission.forecast())),
-                             ("ipopt (peer of mpc_nl)", NonlinearMPC(m, objective, horizon, mission.forecast(),
-                                                                     method="ipopt"))):
-        r = closed_loop(controller, m, mission, steps if "ipopt" not in name else max(steps // 10, 5))
+    qp_peer = osqp_scaling_peer(LinearMPC(m, objective, horizon, mission.forecast()))
+    runs = [*zip(("mpc_qp", "OSQP scaling every update (peer of mpc_qp)"),
+                 closed_loop([LinearMPC(m, objective, horizon, mission.forecast()), qp_peer], m, mission, steps)),
+            ("mpc_nl", closed_loop([NonlinearMPC(m, objective, horizon, mission.forecast())], m, mission, steps)[0]),
+            ("ipopt (peer of mpc_nl)", closed_loop([NonlinearMPC(m, objective, horizon, mission.forecast(), method="ipopt")],
+                                                   m, mission, max(steps // 10, 5))[0])]
+    for name, r in runs:
         wall, cpu = ms(r["wall"]), ms(r["cpu"])
-        row = {"controller": name, "horizon": horizon, "states": 1, "solver": "osqp" if "ipopt" not in name else "ipopt",
+        row = {"controller": name, "horizon": horizon, "states": 1, "solver": "ipopt" if "ipopt" in name else "osqp",
                **{k: round(v, 3) for k, v in wall.items()}, "cpu_median_ms": round(cpu["median_ms"], 3),
                "solver_median_ms": round(1e3 * float(np.median(r["solve"])), 3),
                "solver_share": round(float(np.median(r["solve"] / r["wall"])), 2),
@@ -90,7 +122,9 @@ def step_times(m: QuasiStaticModel, horizon: int, steps: int) -> list[dict]:
         if name in TARGETS_MS:
             row["target"] = f"median < {TARGETS_MS[name]} ms: {'met' if wall['median_ms'] < TARGETS_MS[name] else 'NOT met'}"
         rows.append(row)
-    rows[1]["ratio_to_ipopt"] = round(rows[2]["median_ms"] / rows[1]["median_ms"], 1)
+    rows[0]["ratio_to_peer"] = round(rows[1]["median_ms"] / rows[0]["median_ms"], 2)
+    rows[1]["share_difference_to_mpc_qp"] = float(np.max(np.abs(runs[0][1]["share"] - runs[1][1]["share"])))
+    rows[2]["ratio_to_ipopt"] = round(rows[3]["median_ms"] / rows[2]["median_ms"], 1)
     qp_controller = LinearMPC(m, objective, horizon, mission.forecast())
     qp_controller(60.0, {"soc": 0.9, "load_power": float(mission.load(60.0))})
     soc, load, floor = qp_controller.problem(61.0, 0.9)
