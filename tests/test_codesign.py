@@ -140,4 +140,8 @@ def test_the_harness_managers_fly_a_design(hardware, manager):
     assert "event" not in h, h.get("event")
     assert 0.0 <= h["battery_share_pct"] < 50.0
     assert abs(h["simulated_min"] / h["quasi_static_min"] - 1.0) < 0.2  # fuel per unit-delivered joule, as sizing's
+    assert h["fallbacks"] == 0  # a failed QP flies the last plan: the endurance would move with the solver
+    ratio = (1 + h["bsfc_term_pct"] / 100) * (1 + h["conversion_term_pct"] / 100)
+    assert ratio == pytest.approx(np.mean(h["ratio"]), rel=0.02)  # the terms explain the fuel-flow ratio
+    assert 0 < h["engine_load_pct"] < 100
 

@@ -76,6 +76,29 @@ def test_osqp_solves_the_qp_its_cvxpy_statement_solves(setup):
     np.testing.assert_allclose(z[:20], solve_cvxpy(problem)[:20], atol=1e-3)
 
 
+def hover(t):
+    t = np.asarray(t, dtype=float)
+    return np.full(t.shape, 1500.0), np.full(t.shape, 30.0)
+
+
+@pytest.mark.parametrize("forecast, soc_value", [(pulsed, 0.3), (hover, 1.0)])  # shares inside and at their bound
+def test_closed_loop_plans_do_not_move_with_the_osqp_tolerance_and_no_qp_falls_back(setup, forecast, soc_value):
+    _, model = setup
+    shares = []
+    for eps in (1e-4, 1e-7):
+        law = LinearMPC(model, Objective(soc_value=soc_value), 20, forecast,
+                        settings={"eps_abs": eps, "eps_rel": eps, "max_iter": 20000})
+        soc, applied = 0.8, []
+        for t in range(15):
+            load = float(forecast(t)[0])
+            _, diagnostics = law(float(t), {"soc": soc, "load_power": load})
+            assert diagnostics["fallback"] == 0, (eps, t, diagnostics["status"])
+            applied.append(diagnostics["share"])
+            soc = model.soc_next(soc, diagnostics["share"], load)
+        shares.append(applied)
+    np.testing.assert_allclose(shares[0], shares[1], atol=1e-3)
+
+
 def test_the_in_place_qp_update_equals_a_fresh_build(setup):
     _, model = setup
     objective, rng = Objective(soc_value=0.3), np.random.default_rng(0)
