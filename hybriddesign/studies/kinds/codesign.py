@@ -54,6 +54,7 @@ from hybriddesign.studies.registry import RunContext, Study, StudyResult, regist
 
 ROLES = ("engine", "generator", "rectifier", "battery", "bus")
 MANAGERS = ("pid", "rules", "mpc_qp")
+TERMS = ("engine_load_pct", "bsfc_term_pct", "conversion_term_pct", "battery_share_pct", "fallbacks")  # per design
 LOAD_SAMPLE_S = 0.05  # a flown mission's bus power is handed to the power-train at 20 Hz (piecewise linear)
 
 
@@ -177,11 +178,16 @@ def hover_check(hw: hwm.Hardware, opt: FlightOptions) -> dict[str, Any]:
     simulated = burn_time(hw, m0, dry, lambda m: np.interp(m, masses[::-1], ratio[::-1]))
     static = burn_time(hw, m0, dry)
     bsfc = _quasi_static_rate(hw) * hw.options.conversion_efficiency * 3.6e9
-    return {"manager": opt.manager, "table": table, "quasi_static_min": static / 60.0, "simulated_min": simulated / 60.0,
+    calls = run.diagnostics.get(opt.manager)
+    fallbacks = int(calls["fallback"].sum()) if calls is not None and "fallback" in calls else 0
+    return {"manager": opt.manager, "fallbacks": fallbacks, "table": table, "quasi_static_min": static / 60.0,
+            "simulated_min": simulated / 60.0,
             "sizing_min": hw.design["endurance_min"], "ratio": ratio, "masses": masses,
             "bsfc_term_pct": 100.0 * (table["bsfc_g_per_kwh"].mean() / bsfc - 1.0),
             "conversion_term_pct": 100.0 * (hw.options.conversion_efficiency / table["conversion_efficiency"].mean() - 1.0),
-            "battery_share_pct": 100.0 * table["battery_share"].mean(), "run_s": run.settings.get("run_s")}
+            "battery_share_pct": 100.0 * table["battery_share"].mean(), "run_s": run.settings.get("run_s"),
+            "engine_load_pct": 100.0 * (table["unit_power_w"] / table["conversion_efficiency"]).mean()
+            / (hw.parts["engine"].max_power * hw.parts["engine"].power_lapse)}
 
 
 def hover_note(name: str, h: dict[str, Any]) -> str:
@@ -376,6 +382,7 @@ def rerank(found: tuple, o: SizingOptions, opt: SearchOptions, ctx: RunContext) 
                "take_off_mass_kg": d.figures["take_off_mass"], "quasi_static_endurance_min": d.figures["endurance"] / 60}
         h = _checked(lambda: hover_check(load_hardware(design_file(d, o), opt), opt))
         row["simulated_endurance_min"] = h.get("simulated_min", float("nan"))
+        row.update({k: h.get(k, float("nan")) for k in TERMS})
         row["failure"] = h.get("event", "")
         rows.append(row)
         checks.append(h)
@@ -436,8 +443,8 @@ def codesign(study: Study, ctx: RunContext) -> StudyResult:
               "front_cost": cost_front, "trajectory": pd.DataFrame({
                   "time_min": best.time[:-1] / 60, "load_w": best.load_trajectory, "generator_w": best.generator_trajectory,
                   "battery_wh": best.energy_trajectory[:-1] / 3600})}
-    notes = [hover_note("catalogue optimum", checks[0]), _codesign_note(metrics, ranked, base, best, cost_front, opt),
-             _flown_note(metrics, flown)]
+    notes = [hover_note("catalogue optimum", checks[0]), _rerank_note(ranked, opt.manager),
+             _codesign_note(metrics, ranked, base, best, cost_front, opt), _flown_note(metrics, flown)]
     return StudyResult(metrics=metrics, tables=tables, notes=notes,
                        figures={"codesign": _codesign_figure(ranked, mass_front, base, best)})
 
@@ -471,6 +478,24 @@ def _front_table(front: list, caps: list[float]) -> pd.DataFrame:
                           "endurance_min": r.endurance / 60 if r.success else float("nan"),
                           "battery_wh": r.battery_energy / 3600, "fuel_kg": r.fuel, "generator_w": r.generator_power}
                          for cap, r in zip(caps, front)])
+
+
+def _rerank_note(ranked: pd.DataFrame, manager: str) -> str:
+    """Why each design's simulated hover endurance differs from its quasi-static one, term by term."""
+    rows = "; ".join(
+        f"rank {r.quasi_static_rank}: {100 * (r.simulated_endurance_min / r.quasi_static_endurance_min - 1):+.1f} % "
+        f"(engine at {r.engine_load_pct:.0f} % of rated power, BSFC {r.bsfc_term_pct:+.1f} %, conversion "
+        f"{r.conversion_term_pct:+.1f} %, battery {r.battery_share_pct:.1f} % of the load, {r.fallbacks:.0f} fallbacks)"
+        for r in ranked.itertuples() if np.isfinite(r.simulated_endurance_min))
+    mpc = (" Under mpc_qp a plan's share is applied as the fitted bus voltage that holds it; at share 0 that voltage "
+           "sits below the battery diode's knee by up to the fit's bus-voltage error, so the battery carries part of "
+           "the hover though the plan gives it none, and the engine runs lighter still.") if manager == "mpc_qp" else ""
+    return ("Simulated against quasi-static hover endurance of the top designs, with the terms of the fuel-flow "
+            "ratio: sizing burns every design's fuel at its engine's catalogue BSFC and conversion_efficiency "
+            "whatever the load; the simulated engine is a Willans line with idle flow matched to that BSFC at 82.5 % "
+            "of rated power, so its BSFC grows as it runs lighter, and the simulated generator-rectifier-diode "
+            "efficiency is the design's own. A design that loads its engine lightly in hover loses endurance unless "
+            "its conversion gains it back." + mpc + " " + rows + ".")
 
 
 def _codesign_note(m: dict, ranked: pd.DataFrame, base: cd.CodesignResult, best: cd.CodesignResult,
