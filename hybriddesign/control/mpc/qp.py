@@ -14,11 +14,12 @@ slowly (hundreds of iterations). The sparsity pattern is fixed, so every QP afte
 first updates OSQP's ``P, A, q, u`` values in place (``l`` is constant) and warm-starts from
 the last solution. The rows' magnitudes differ by design (battery, engine and bus voltage
 set the limits' share derivatives), so the QP is equilibrated (:func:`equilibrate`) once, on
-the first QP, and every QP after it is handed to OSQP in those fixed scales with OSQP's own
-scaling off: OSQP re-runs its equilibration on every ``P``/``A`` update otherwise, and
-without any equilibration most of a hover's QPs end at ``max_iter``. One zero-copy call of a compiled CasADi Function mapped over the horizon
-gives every step's limit rows, fuel derivatives and curvature; the build writes only the
-changing entries of preallocated arrays through the patterns' index maps.
+the first QP, and every QP is handed to OSQP in those fixed scales with OSQP's own scaling
+off: OSQP re-runs its equilibration on every ``P``/``A`` update otherwise (half its time at
+50 steps), and without any equilibration most of a hover's QPs end at ``max_iter``.
+One zero-copy call of a compiled CasADi Function mapped over the horizon gives every step's
+limit rows, fuel derivatives and curvature; the build writes only the changing entries of
+preallocated arrays through the patterns' index maps.
 """
 
 from __future__ import annotations
@@ -169,8 +170,8 @@ class EnergyQP:
         if self.solver is None:
             self._scales(qp)
         s = self.scaled
-        s.P.data[:] = qp.P.data * self.P_scale
-        s.A.data[:] = qp.A.data * self.A_scale
+        np.multiply(qp.P.data, self.P_scale, out=s.P.data)
+        np.multiply(qp.A.data, self.A_scale, out=s.A.data)
         np.multiply(qp.q, self.cost * self.D, out=s.q)
         np.multiply(qp.u, self.E, out=s.u)
         if self.solver is None:
@@ -205,8 +206,8 @@ def equilibrate(P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, iterations: i
     """Ruiz equilibration of the KKT matrix ``[P A'; A 0]`` (``P`` upper triangular) and a cost scale.
 
     Returns ``D`` (variables), ``E`` (rows) and ``c``: the QP ``c D P D``, ``c D q``, ``E A D``,
-    ``E l``, ``E u`` in ``D``-scaled variables has KKT columns of unit infinity norm and a cost
-    of unit size. Each iteration divides every column and row by the square root of its largest
+    ``E l``, ``E u`` in ``D``-scaled variables has KKT columns of near unit infinity norm and a
+    cost of unit size (the solution is ``D`` times its solution). Each iteration divides every column and row by the square root of its largest
     entry (clipped to ``bounds``), then the cost by the larger of ``P``'s mean column norm and ``|q|``.
     """
     P = abs(P + P.T - sp.diags(P.diagonal())).tocsc()
