@@ -75,6 +75,8 @@ class EnergyQP:
 
     The QP's arrays are preallocated: :meth:`build` rewrites only the entries that change
     (through the patterns' index maps) and returns the same :class:`QP` every call.
+    ``settings`` override :data:`OSQP_SETTINGS`; OSQP's own ``scaling`` is always off (the
+    QP reaches it equilibrated once, module doc).
     """
 
     def __init__(self, model: QuasiStaticModel, objective: Objective, horizon: int, trust: float = 1e-4,
