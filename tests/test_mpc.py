@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 from hybriddesign import presets
 from hybriddesign.control import loops
 from hybriddesign.control.mpc import dp
-from hybriddesign.control.mpc.ltv import LinearMPC
+from hybriddesign.control.mpc.ltv import LinearMPC, Tracking
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
 from hybriddesign.control.mpc.objective import Objective
@@ -91,12 +91,13 @@ def test_the_in_place_qp_update_equals_a_fresh_build(setup):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
-def test_sqp_on_osqp_reaches_the_ipopt_plan(setup):
+@pytest.mark.parametrize("end", [None, 1200.0])  # the terminal SoC at soc_value, or at its co-state
+def test_sqp_on_osqp_reaches_the_ipopt_plan(setup, end):
     _, model = setup
     objective = Objective(soc_value=0.3)
     sqp = NonlinearMPC(model, objective, 15, pulsed, max_iterations=30, tolerance=1e-5,
-                       settings={"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 50000})
-    ipopt = NonlinearMPC(model, objective, 15, pulsed, method="ipopt")
+                       settings={"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 50000}, end=end)
+    ipopt = NonlinearMPC(model, objective, 15, pulsed, method="ipopt", end=end)
     signals = {"soc": 0.8, "load_power": 2400.0}
     for law in (sqp, ipopt):
         _, diagnostics = law(0.0, signals)
@@ -120,6 +121,47 @@ def test_a_short_forecast_and_a_start_below_the_floor_still_give_a_plan(setup):
     u, diagnostics = law(0.0, {"soc": 0.4, "load_power": 1500.0})
     assert diagnostics["success"] and diagnostics["short_forecast"] == 1
     assert diagnostics["share"] < 0.05 and 0.0 < u[0] <= 1.0  # below the floor: the engine carries the load
+
+
+def test_the_terminal_soc_is_worth_its_costate_to_the_missions_end(setup):
+    _, model = setup
+    objective = Objective(soc_value=0.3)
+    load, share, soc = np.full(10, 1500.0), np.full(10, 0.3), 0.8 - 0.001 * np.arange(11)
+    law = LinearMPC(model, objective, 10, pulsed, end=1000.0)
+    law.plan[:] = share
+    rate = np.gradient(model.evaluate(share[:, None], load[:, None], soc[:-1, None] + [[-1e-4, 0.0, 1e-4]])
+                       ["fuel_mass_flow"], 1e-4, axis=1)[:, 1]
+    assert np.mean(rate) < 0  # a fuller battery holds the bus higher: less fuel
+    assert law.terminal_value(load, soc) == pytest.approx(0.3 - (1000.0 - 10.0) * np.mean(rate), rel=1e-4)
+    law.time = 990.0  # the horizon reaches the mission's end
+    assert law.terminal_value(load, soc) == 0.3
+    assert LinearMPC(model, objective, 10, pulsed).terminal_value(load, soc) == 0.3
+
+
+def _plant_share(model, setpoint, offset, load, soc):
+    """The share a plant whose bus voltage is the model's plus ``offset`` gives at the bus set-point (bisection)."""
+    low, high = 0.0, 0.9
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if model.setpoint("bus_reference", mid, load, soc) + offset > setpoint else (low, mid)
+    return 0.5 * (low + high)
+
+
+@pytest.mark.parametrize("offset", [-0.2, 0.15])
+def test_tracking_applies_the_planned_share_on_a_plant_off_the_model(setup, offset):
+    _, model = setup
+    load, soc, share = 1500.0, 0.8, 0.35
+    tracking, open_loop = Tracking(model, "bus_reference", 0.1, gain=0.5), Tracking(model, "bus_reference", 0.1)
+    signals = {"load_power": load, "soc": soc}
+    for _ in range(20):
+        value = tracking(share, signals)
+        signals["battery_current"] = model.current(_plant_share(model, value, offset, load, soc), load)
+    assert tracking.bias == pytest.approx(offset, abs=1e-3)
+    assert _plant_share(model, value, offset, load, soc) == pytest.approx(share, abs=2e-3)
+    assert open_loop(share, signals) == model.setpoint("bus_reference", share, load, soc)  # gain 0: as modelled
+    assert abs(_plant_share(model, open_loop(share, signals), offset, load, soc) - share) > 0.02
+    with pytest.raises(ValueError, match="tracking gain"):
+        Tracking(model, "bus_reference", 0.1, gain=1.5)
 
 
 def test_dp_equals_brute_force_within_its_grid_error(setup):

@@ -7,7 +7,8 @@ backward recursion over the whole mission, vectorised over the SoC grid and the 
 choices (value function interpolated linearly between grid points), then the forward pass
 from the start SoC. :func:`grid_error` repeats it on a SoC grid twice as fine: the
 difference of the optimal costs is the grid error. :class:`DPPolicy` tracks the plan in
-closed loop: the policy's share at the measured SoC, applied as its bus voltage or throttle.
+closed loop: the policy's share at the measured SoC, applied as its bus voltage or throttle
+(:class:`~.ltv.Tracking` with ``tracking_gain``, as the MPC applies its plan).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hybriddesign.control.laws import HostLaw
-from hybriddesign.control.mpc.ltv import READS
+from hybriddesign.control.mpc.ltv import READS, Tracking
 from hybriddesign.control.mpc.model import QuasiStaticModel
 from hybriddesign.control.mpc.objective import Objective
 
@@ -85,14 +86,15 @@ class DPPolicy:
     """The DP policy as a host law: the share at the current step and measured SoC, as its set-point."""
 
     def __init__(self, result: DPResult, model: QuasiStaticModel, objective: Objective,
-                 output: str = "bus_reference") -> None:
+                 output: str = "bus_reference", tracking_gain: float = 0.0) -> None:
         self.result, self.model, self.objective, self.output = result, model, objective, output
+        self.tracking = Tracking(model, output, objective.throttle_min, tracking_gain)
 
     def __call__(self, t: float, signals: Mapping[str, float]) -> tuple[list[float], dict[str, Any]]:
         k = min(int(round(t / self.model.h)), len(self.result.policy) - 1)
         soc = float(signals["soc"])
         share = float(np.interp(soc, self.result.soc_grid, self.result.policy[k]))
-        value = self.model.setpoint(self.output, share, float(signals["load_power"]), soc, self.objective.throttle_min)
+        value = self.tracking(share, signals)
         return [value], {"status": "ok", "step": k, "share": share, "solve_s": 0.0}
 
     def law(self, name: str = "dp") -> HostLaw:

@@ -2,26 +2,64 @@
 
 Each call linearises the quasi-static problem (:class:`~.qp.EnergyQP`) along the last
 plan shifted by one step, solves that one QP (a real-time iteration), applies the
-first battery share as the bus voltage or throttle that holds it (:meth:`~.model.QuasiStaticModel.setpoint`)
-and keeps the plan for the next call's linearisation and warm start. A failed QP
-applies the last plan's next share and reports the solver's status.
+first battery share as the bus voltage or throttle that holds it (:meth:`~.model.QuasiStaticModel.setpoint`,
+corrected by :class:`Tracking` from the measured battery current) and keeps the plan for the
+next call's linearisation and warm start. A failed QP applies the last plan's next share and
+reports the solver's status.
 """
 
 from __future__ import annotations
 
 from typing import Any, Callable, Mapping
 
+import casadi as ca
 import numpy as np
 
 from hybriddesign.control.laws import HostLaw
 from hybriddesign.control.mpc.model import SETPOINTS, QuasiStaticModel
 from hybriddesign.control.mpc.objective import Objective
-from hybriddesign.control.mpc.qp import QP, EnergyQP, solve_cvxpy  # QP, solve_cvxpy: also the bus layer's
+from hybriddesign.control.mpc.qp import FUEL_SCALE, QP, EnergyQP, solve_cvxpy  # QP, solve_cvxpy: also the bus layer's
 
-__all__ = ["QP", "Forecast", "LinearMPC", "READS", "shifted", "solve_cvxpy"]
+__all__ = ["QP", "Forecast", "LinearMPC", "READS", "Tracking", "shifted", "solve_cvxpy"]
 
 Forecast = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]  # times -> (load power [W], height [m])
-READS = ("soc", "load_power")
+READS = ("soc", "load_power", "battery_current")
+
+
+class Tracking:
+    """A planned battery share applied offset-free: the model's set-point plus a learnt bias.
+
+    The fitted bus voltage is off the plant's by up to 0.2 V where the battery's OCV bends
+    between the table's SoC points; through the pack's 0.04 ohm that is 5 A, a tenth of the
+    load's current, so the share applied open loop was not the share planned. Each call
+    compares the set-point it wrote last with the model's set-point for the share the plant
+    then gave (measured battery current over the load's), and moves the bias a ``gain``
+    fraction towards that difference (``gain = 0``: open loop, the model's set-point as is).
+    No update while the battery's diode blocks (share below ``conducting``: any higher
+    set-point gives the same zero current) or without a ``battery_current`` signal.
+    """
+
+    def __init__(self, model: QuasiStaticModel, output: str, throttle_min: float, gain: float = 0.0,
+                 conducting: float = 0.02) -> None:
+        if not 0.0 <= gain <= 1.0:
+            raise ValueError(f"tracking gain = {gain!r}, expected within [0, 1]")
+        self.model, self.output, self.throttle_min = model, output, float(throttle_min)
+        self.gain, self.conducting = float(gain), float(conducting)
+        self.bias, self.last = 0.0, None
+
+    def __call__(self, share: float, signals: Mapping[str, float]) -> float:
+        load, soc = float(signals["load_power"]), float(signals["soc"])
+        current = signals.get("battery_current")
+        if self.gain and current is not None and self.last is not None and load > 0:
+            measured = float(current) / self.model.current(1.0, load)
+            if measured > self.conducting:
+                offset = self.last - self.model.setpoint(self.output, measured, load, soc, self.throttle_min)
+                self.bias += self.gain * (offset - self.bias)
+        value = self.model.setpoint(self.output, share, load, soc, self.throttle_min) + self.bias
+        if self.output == "throttle_cmd":
+            value = float(np.clip(value, self.throttle_min, 1.0))
+        self.last = value
+        return value
 
 
 class LinearMPC:
@@ -30,12 +68,15 @@ class LinearMPC:
     ``forecast(times)`` gives the load power and the height at future times (a forecast
     that ends early holds its last value: the caller's interpolation decides).
     ``output`` is what it writes (:meth:`~.model.QuasiStaticModel.setpoint`). ``share0`` starts the first plan, which is solved by SQP (up to ``cold_iterations``
-    QPs); every later call is one QP.
+    QPs); every later call is one QP. ``end`` [s] is the mission's end, where SoC is worth
+    the objective's ``soc_value``; before it the SoC left at the horizon's end is worth
+    more (:meth:`terminal_value`). Without ``end`` the horizon's end is taken as the mission's.
+    ``tracking_gain`` is the :class:`Tracking` gain of the applied share (0: open loop).
     """
 
     def __init__(self, model: QuasiStaticModel, objective: Objective, horizon: int, forecast: Forecast,
                  share0: float = 0.3, settings: Mapping[str, Any] | None = None, cold_iterations: int = 20,
-                 output: str = "bus_reference") -> None:
+                 output: str = "bus_reference", end: float | None = None, tracking_gain: float = 0.0) -> None:
         if output not in SETPOINTS:
             raise ValueError(f"energy-manager output {output!r}, expected one of {SETPOINTS}")
         self.model, self.objective, self.forecast, self.output = model, objective, forecast, output
@@ -46,6 +87,40 @@ class LinearMPC:
         self.applied = float(share0)
         self.warm: np.ndarray | None = None
         self.short_forecast = 0
+        self.tracking = Tracking(model, output, objective.throttle_min, tracking_gain)
+        self.end, self.time = end, 0.0
+        self._fuel_soc = self._fuel_soc_call(model, horizon)
+
+    @staticmethod
+    def _fuel_soc_call(model: QuasiStaticModel, n: int):
+        """A zero-copy call giving the fuel flow's SoC derivative at ``n`` points of (share, load, soc) buffers."""
+        rate = model.mapped("fuel_soc", n, lambda a, p, s, y: ca.jacobian(y[model.index("fuel_mass_flow")], s))
+        args, out = np.zeros((3, n)), np.zeros(n)
+        buffer, evaluate = rate.buffer()
+        for i in range(3):
+            buffer.set_arg(i, memoryview(args[i]))
+        buffer.set_res(0, memoryview(out))
+        return args, out, buffer, evaluate
+
+    def terminal_value(self, load: np.ndarray, path: np.ndarray) -> float:
+        """The worth [kg per unit SoC] of the SoC left at the horizon's end (``load`` and the
+        plan's SoC ``path`` over the horizon).
+
+        At the mission's end it is ``soc_value``, the figure the comparison scores with.
+        Earlier, a lower SoC (a lower battery voltage, so a lower bus voltage) also makes
+        every later second's fuel flow higher: the co-state of SoC, ``d lambda/dt =
+        d(fuel flow)/d(soc)`` (Pontryagin; SoC's own rate does not depend on SoC), adds
+        the fuel flow's SoC sensitivity, averaged over the plan, times the time that is
+        left after the horizon.
+        """
+        o, m = self.objective, self.model
+        remaining = self.end - self.time - m.h * self.horizon if self.end is not None else 0.0
+        if remaining <= 0.0:
+            return o.soc_value
+        args, out, _, evaluate = self._fuel_soc
+        args[0], args[1], args[2] = self.plan, load, path[:-1]
+        evaluate()
+        return o.soc_value - remaining * float(np.mean(out))
 
     def problem(self, t: float, soc: float) -> tuple[float, np.ndarray, np.ndarray]:
         """Measured SoC, the load forecast over the horizon and the SoC floors at its step ends.
@@ -65,7 +140,10 @@ class LinearMPC:
         iteration; more: SQP until the plan moves less than ``tolerance``)."""
         total, solve_s = 0, 0.0
         for k in range(iterations):
-            qp, _ = self.qp.build(soc, load, floor, self.plan, self.applied)
+            qp, path = self.qp.build(soc, load, floor, self.plan, self.applied)
+            # the terminal SoC soc_0 - sum c_j a_j valued at terminal_value, not at soc_value
+            c = self.model.h * self.model.current(1.0, load) / self.model.capacity
+            qp.q[:self.horizon] += c * (self.terminal_value(load, path) - self.objective.soc_value) / FUEL_SCALE
             z, diagnostics = self.qp.solve(qp, self.warm)
             total, solve_s = total + diagnostics["iterations"], solve_s + diagnostics["solve_s"]
             if z is None:
@@ -78,15 +156,15 @@ class LinearMPC:
 
     def __call__(self, t: float, signals: Mapping[str, float]) -> tuple[list[float], dict[str, Any]]:
         soc, load, floor = self.problem(t, float(signals["soc"]))
+        self.time = t
         diagnostics = self.optimise(soc, load, floor, self.iterations if self.warm is not None else self.cold_iterations)
         self.applied = float(self.plan[0])
-        value = self.model.setpoint(self.output, self.applied, float(signals["load_power"]), soc,
-                                    self.objective.throttle_min)
+        value = self.tracking(self.applied, signals)
         self.plan = np.r_[self.plan[1:], self.plan[-1]]
         if self.warm is not None:
             self.warm = self.shift(self.warm)
         return [value], {**diagnostics, "fallback": int(not diagnostics["success"]), "share": self.applied,
-                            "short_forecast": self.short_forecast}
+                            "short_forecast": self.short_forecast, "bias": self.tracking.bias}
 
     def shift(self, warm: Any) -> Any:
         """The last solution moved one step on: the next call's warm start."""

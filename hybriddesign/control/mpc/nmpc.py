@@ -31,12 +31,14 @@ class NonlinearMPC(LinearMPC):
 
     def __init__(self, model: QuasiStaticModel, objective: Objective, horizon: int, forecast: Forecast,
                  method: str = "sqp", qp_solver: str = "osqp", max_iterations: int = 10, tolerance: float = 1e-3,
-                 share0: float = 0.3, settings: Mapping[str, Any] | None = None, output: str = "bus_reference") -> None:
+                 share0: float = 0.3, settings: Mapping[str, Any] | None = None, output: str = "bus_reference",
+                 end: float | None = None, tracking_gain: float = 0.0) -> None:
         if method not in METHODS:
             raise ValueError(f"NMPC method = {method!r}, expected one of {METHODS}")
         if qp_solver not in QP_SOLVERS:
             raise ValueError(f"NMPC qp_solver = {qp_solver!r}, expected one of {QP_SOLVERS}")
-        super().__init__(model, objective, horizon, forecast, share0, settings, max_iterations, output)
+        super().__init__(model, objective, horizon, forecast, share0, settings, max_iterations, output, end,
+                         tracking_gain)
         self.method, self.qp_solver, self.tolerance = method, qp_solver, float(tolerance)
         self.iterations = int(max_iterations)
         if qp_solver == "cvxpy":
@@ -57,6 +59,8 @@ class NonlinearMPC(LinearMPC):
         prob = self.nlp
         prob.set("soc0", soc), prob.set("load", load[None, :]), prob.set("floor", floor[None, :])
         prob.set("a_prev", self.applied)
+        drop = self.model.h * self.model.current(self.plan, load) / self.model.capacity
+        prob.set("soc_value", self.terminal_value(load, soc - np.r_[0.0, np.cumsum(drop)]))
         if self.warm is not None:
             prob.warm_start(self.warm)
         sol = prob.solve()
@@ -80,6 +84,7 @@ def reference_nlp(model: QuasiStaticModel, objective: Objective, horizon: int) -
     e = prob.variable("e", (1, n), lower=0.0, init=0.0)
     soc0, load = prob.parameter("soc0", 0.5), prob.parameter("load", np.full((1, n), 1000.0))
     floor, a_prev = prob.parameter("floor", np.full((1, n), 0.2)), prob.parameter("a_prev", 0.3)
+    soc_value = prob.parameter("soc_value", o.soc_value)  # the terminal SoC's worth (LinearMPC.terminal_value)
     prob.subject_to(soc[0, 0] == soc0)
     cost = 0
     for k in range(n):
@@ -87,7 +92,7 @@ def reference_nlp(model: QuasiStaticModel, objective: Objective, horizon: int) -
         prob.subject_to(soc[0, k + 1] == soc_next)
         prob.subject_to(rows <= e[0, k])
         cost += fuel + o.slack_weight * e[0, k]
-    cost += o.soc_value * (soc[0, 0] - soc[0, n]) + o.effort * ca.sumsqr(ca.diff(ca.horzcat(a_prev, a), 1, 1))
+    cost += soc_value * (soc[0, 0] - soc[0, n]) + o.effort * ca.sumsqr(ca.diff(ca.horzcat(a_prev, a), 1, 1))
     prob.minimize(cost / FUEL_SCALE)
     return prob
 

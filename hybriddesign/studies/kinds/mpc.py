@@ -84,6 +84,10 @@ class Options(pydantic.BaseModel):
         {}, description="options of the fast bus layer's own comparison (studies.bus_layer); null skips it")
     bus_layer: Literal["pid", "direct"] = pydantic.Field(
         "pid", description="energy managers set the bus PID's reference (pid) or write the throttle (direct)")
+    tracking_gain: float = pydantic.Field(
+        0.5, ge=0, le=1, description="MPC and DP apply their share offset-free from the battery current (0: open loop)")
+    costate: bool = pydantic.Field(
+        True, description="MPC values the SoC at its horizon's end by the co-state to the mission's end (else soc_value_kg)")
 
     @pydantic.model_validator(mode="after")
     def _check(self) -> "Options":
@@ -157,13 +161,15 @@ def _laws(name: str, hardware, model, objective, opt: Options, mission, start, e
                else PowerFollower(Schedule(soc_low=opt.soc_min + 0.1), opt.rules_period_s, start.inputs["throttle_cmd"],
                                   throttle_min=objective.throttle_min))
         return ([_bus_pid(hardware, start, output)] if opt.bus_layer == "pid" else []) + [law.law(name)], name
+    applied = {"output": output, "tracking_gain": opt.tracking_gain}
+    end = mission.duration if opt.costate else None
     if name == "mpc_qp":
-        law = LinearMPC(model, objective, opt.horizon, forecast, output=output).law(name)
+        law = LinearMPC(model, objective, opt.horizon, forecast, end=end, **applied).law(name)
     elif name == "mpc_nl":
-        law = NonlinearMPC(model, objective, opt.horizon, forecast, output=output).law(name)
+        law = NonlinearMPC(model, objective, opt.horizon, forecast, end=end, **applied).law(name)
     else:
         law = dp.DPPolicy(dp.solve(*_dp_problem(model, objective, opt, forecast, mission)), model, objective,
-                          output).law(name)
+                          **applied).law(name)
     return ([_bus_pid(hardware, start, output)] if opt.bus_layer == "pid" else []) + [law], name
 
 
