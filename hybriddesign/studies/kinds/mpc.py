@@ -11,7 +11,12 @@ loop moves that reference instead of the throttle). With ``"direct"`` they
 write the throttle (from the quasi-static table) and hold it for the whole second: on
 the passive unit, whose battery cannot take charge (blocking diode), every load drop
 then over-speeds the engine and lifts the bus above its band until the next sample (60 V
-spikes after each 2400 W pulse), which is why the PID layer is the default. The fast
+spikes after each 2400 W pulse), which is why the PID layer is the default. MPC and DP
+apply their share offset-free (``tracking_gain``: the set-point's bias learnt from the
+measured battery current, which the rules read too) and the MPC values the SoC left at its
+horizon's end by its co-state to the mission's end (``costate``): without them the applied
+share fell a tenth short of the plan and the MPC spent SoC valued at 0.3 kg where the rest of
+the mission values it more, and the rules beat it on inspection and the flown mission. The fast
 bus layer's own comparison on the load steps (``fast_mpc_*``, ``fast_pid_*`` keys) is
 :func:`hybriddesign.studies.bus_layer.fast_layer_comparison`, called with ``fast_layer``.
 """
@@ -317,11 +322,22 @@ def _bsfc_figure(runs, hardware, opt, mission):
     return fig
 
 
+def _applied(opt: Options) -> str:
+    if opt.tracking_gain == 0:
+        return "open loop (the quasi-static model's set-point as is)"
+    return f"offset-free (the set-point's bias learnt from the measured battery current, gain {opt.tracking_gain:g})"
+
+
 def _note(table: pd.DataFrame, opt: Options, grid_error_g: float) -> str:
     lines = ["Energy management on the full passive plant (10 ms backward Euler; a run that ends early names its event and its figures cover the part flown). Figures per mission and controller "
              f"(equivalent fuel values the SoC spent at {opt.soc_value_kg:g} kg per unit SoC; MPC horizon "
              f"{opt.horizon} steps of {opt.sample_s:g} s; bus layer: {opt.bus_layer}; the pid row's step time "
              f"is the compiled loop's per 10 ms step; DP grid error {grid_error_g:.3f} g on the main mission).",
+             "", f"MPC and DP apply their planned battery share {_applied(opt)}; the MPC values the SoC left at its "
+             "horizon's end " + ("by its co-state to the mission's end (soc value plus the remaining time times the "
+                                 "fuel flow's SoC sensitivity over the plan)." if opt.costate else
+                                 f"at {opt.soc_value_kg:g} kg per unit SoC, as at the mission's end.") +
+             " These two closed the MPC's gap to the rules (studies/mpc_vs_pid.toml gives the measured decomposition).",
              "", "| mission | case | controller | fuel g | final SoC | equiv. fuel g | vs pid | bus RMS err V | "
              "worst dip V | violation s | first violation | event | step median ms | step p99 ms |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
