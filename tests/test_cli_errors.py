@@ -13,13 +13,16 @@ import types
 
 import pandas as pd
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
 from rich.console import Console
 
 import hybriddesign
 from hybriddesign import cli
 from hybriddesign.cli import main
 from hybriddesign.report import document
-from hybriddesign.report.plots import fit_titles, has_data, new_figure, save_figure
+from hybriddesign.report.plots import STYLE, fit_titles, has_data, new_figure, save_figure
 from hybriddesign.studies import results
 from hybriddesign.studies.registry import StudyResult
 from hybriddesign.studies.runner import ConsoleContext
@@ -49,14 +52,20 @@ def test_an_unwritable_out_is_found_before_the_study_runs(widget, study, tmp_pat
 
 @pytest.mark.parametrize("signum, code, word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")])
 def test_ctrl_c_and_sigterm_end_in_one_line(tmp_path, signum, code, word):
-    script = ("import sys, time\nfrom hybriddesign import cli\n"
-              "cli._validate = lambda *a: (print('ready', flush=True), time.sleep(60))\n"
+    """The command line as a terminal starts it: a suite run in the background (``&``, nohup, a CI
+    runner) passes SIGINT on ignored, and Python then never raises KeyboardInterrupt for it."""
+    script = ("import signal, sys, time\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+              "from hybriddesign import cli\n"
+              "cli._validate = lambda *a: (print('ready', flush=True), time.sleep(600))\n"
               "sys.exit(cli.main(['validate', 'x.toml']))\n")
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
-    assert proc.stdout.readline().strip() == "ready"
-    proc.send_signal(signum)
-    _, err = proc.communicate(timeout=30)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=120)  # a bound for a loaded machine, not a speed check
+    finally:
+        proc.kill()  # a child that missed the signal does not outlive the test
     assert proc.returncode == code and err == f"{word}\n"
 
 
@@ -249,3 +258,27 @@ def test_titles_are_fitted_without_drawing_and_give_the_drawn_layout(tmp_path):
     paths = [save_figure(fig, tmp_path / name, "f")[0] for name, fig in (("measured", figure()), ("drawn", drawn))]
     assert "\n" in drawn._suptitle.get_text()
     assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+def test_a_figure_is_laid_out_once_for_both_formats(tmp_path):
+    """save_figure's PNG is byte for byte matplotlib's own savefig; the SVG keeps the PNG's layout
+    (savefig would lay it out again at the SVG's 72 dpi); the figure's dpi and layout engine are restored."""
+    def figure():
+        fig = Figure(figsize=(6.0, 3.0), layout="constrained")
+        axes = fig.subplots(1, 2, sharey=True)
+        for k, ax in enumerate(axes):
+            ax.plot([0.0, 1.0, 2.0], [0.0, 1.5 + k, 1.0], label=f"line {k}")
+            ax.set(title=f"({k}) a title", xlabel="t [s]")
+            ax.legend(loc="lower right")
+        axes[0].set_ylabel("y [V]")
+        return fig
+
+    fig, own, drawn = figure(), figure(), figure()
+    png, svg = save_figure(fig, tmp_path, "f")
+    own.savefig(tmp_path / "own.png", dpi=STYLE["dpi"], metadata={"Software": None})
+    assert png.read_bytes() == (tmp_path / "own.png").read_bytes()
+    drawn.dpi = STYLE["dpi"]
+    FigureCanvasAgg(drawn).draw()
+    assert [ax.get_position().bounds for ax in fig.axes] == [ax.get_position().bounds for ax in drawn.axes]
+    assert svg.read_text().lstrip().startswith("<?xml")
+    assert fig.dpi == Figure().dpi and isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine)
