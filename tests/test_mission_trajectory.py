@@ -3,11 +3,15 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hybriddesign import presets
 from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
 from hybriddesign.mission import trajectory as tr
+from hybriddesign.models import airframe as af
+from hybriddesign.models import propulsor as pr
 
 VEHICLE = fl.Vehicle(presets.load("airframe", "hexa-x-17in-10kg"), presets.load("propulsor", "tmotor-mn4014-400-p17x5.8"),
                      presets.load("engine", "zenoah-g320rc"))
@@ -55,6 +59,7 @@ def test_a_mission_beyond_the_power_unit_reports_status_and_the_violated_constra
     limits = tr.Limits(generator_power=300.0, soc=(0.75, 0.95), soc_final=0.75)
     result = tr.optimise(VEHICLE, BATTERY, sg.load("dash"), {"fuel": 1.0}, limits, nodes=20, options={"ipopt.max_iter": 50})
     _failed_with_best_point(result)
+    assert result.shortfall.startswith("generator 300 W below hover")
 
 
 def test_an_unreachable_waypoint_reports_status_and_the_violated_constraint():
@@ -109,3 +114,43 @@ def test_a_mission_in_thin_hot_air_needs_more_rotor_power_and_lapses_its_engine(
     assert engine < hardware["generator"].continuous_power
     with pytest.raises(ValueError, match="altitude_m"):
         kind.MissionOptions(altitude_m=12000.0)
+
+
+def test_one_stage_function_keeps_the_optimum_of_the_mapped_formulation():
+    # fuel (the objective) and duration of the 20-node dash as solved by the mapped defect and bus-power functions
+    # before the stage Function: the reformulation may not move the optimum
+    result = tr.optimise(VEHICLE, BATTERY, sg.load("dash"), {"fuel": 1.0}, nodes=20)
+    assert result.success, result.status
+    assert result.states["fuel"][-1] == pytest.approx(0.035792319049876085, rel=1e-6)
+    assert result.time[-1] == pytest.approx(116.1706116275009, rel=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-60.0, 60.0), st.floats(-60.0, 60.0), st.floats(40.0, 300.0))
+def test_point_mass_guess_points_the_rigid_body_thrust_along_the_thrust_vector(fx, fy, lift):
+    thrust = np.array([[fx], [fy], [-lift], [500.0]])
+    x, u = tr._rigid_from_point_mass(VEHICLE, np.zeros((9, 2)), thrust)
+    phi, theta, psi = x[6:9, 0]
+    along = -af.rotation_matrix(phi, theta, psi)[:, 2] * np.sum(pr.thrust(VEHICLE.propulsor, u[:-1, 0]))
+    np.testing.assert_allclose(along, thrust[0:3, 0], rtol=1e-9, atol=1e-9)
+    assert u[-1, 0] == 500.0
+
+
+def test_generator_below_hover_names_the_shortfall():
+    limits = tr.Limits(generator_power=1000.0)  # hover about 1.18 kW: charge-sustaining hover is impossible
+    message = tr.power_shortfall(VEHICLE, BATTERY, sg.load("inspection"), limits)
+    assert message.startswith("generator 1000 W below hover 118") and "0.0 Wh" in message
+    assert tr.power_shortfall(VEHICLE, BATTERY, sg.load("inspection"), tr.Limits()) == ""
+    on_battery = tr.Limits(generator_power=1000.0, soc_final=0.5)  # the 120 s hover on 0.3 of the pack's SoC
+    assert tr.power_shortfall(VEHICLE, BATTERY, sg.load("inspection"), on_battery) == ""
+
+
+def test_rigid_body_minimum_time_converges_from_the_point_mass_solution():
+    limits, dash = tr.Limits(soc_final=0.4), sg.load("dash")
+    point = tr.optimise(VEHICLE, BATTERY, dash, {"time": 1.0, "fuel": 0.1}, limits, nodes=20)
+    rigid = tr.optimise(VEHICLE, BATTERY, dash, {"time": 1.0, "fuel": 0.1}, limits, nodes=20, model="rigid_body",
+                        guess=point)
+    assert point.success and rigid.success, (point.status, rigid.status)
+    assert rigid.iterations < 200
+    # the attitude within an interval shapes the thrust finer than the point mass's held vector: close, not above
+    assert rigid.time[-1] == pytest.approx(point.time[-1], rel=0.03)

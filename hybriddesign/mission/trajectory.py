@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -46,6 +46,10 @@ DISTURBANCES = ("wind_n", "wind_e", "wind_d", "base_mass")
 POWER = ("fuel", "soc", "energy")
 OBJECTIVES = ("fuel", "energy", "time")
 MODELS = ("point_mass", "rigid_body")
+# The rigid body's objective adds this weight times the mean squared body rate, (rad/s)^2, at the nodes. Without it
+# a minimum-time dash leaves the attitude motion between the tilt limits nearly free (ipopt regularises an indefinite
+# Hessian every iteration and had not converged after 1000 iterations, 74.91 s); with it, 53 iterations, 75.43 s.
+RATE_WEIGHT = 0.05
 # Adaptive barrier update and bounds passed to ipopt as bounds: about a third of the iterations of
 # the defaults on these missions (28 against 78 on the dash at 100 nodes).
 SOLVER_OPTIONS = {"ipopt.max_iter": 1000, "ipopt.mu_strategy": "adaptive", "detect_simple_bounds": True}
@@ -127,7 +131,8 @@ class Trajectory:
     (s), ``states``/``inputs`` by name at the nodes (inputs held over the interval after each node),
     ``bus_power`` (W), ``acceleration`` (NED, m/s^2, ``(3, N)``, over the interval after each node),
     ``durations`` per leg (s), ``leg_nodes`` (first node of each leg), the ``violations`` (group ->
-    largest violation) at the returned point, the NLP ``size`` (variables, constraints)."""
+    largest violation) at the returned point, the NLP ``size`` (variables, constraints) and, for a failed solve,
+    the ``shortfall`` of the power unit that explains it (:func:`power_shortfall`; empty if none)."""
 
     success: bool
     status: str
@@ -142,6 +147,7 @@ class Trajectory:
     leg_nodes: tuple[int, ...]
     violations: Mapping[str, float] = field(default_factory=dict)
     size: tuple[int, int] = (0, 0)
+    shortfall: str = ""
 
     @property
     def worst_violation(self) -> tuple[str, float]:
@@ -153,7 +159,7 @@ class Trajectory:
 class _Model:
     """What the builder needs of a flight model: the plant, state and input scales, the inputs at hover
     (of a mass), the total thrust and the tilt cosine of node columns, the input bounds, whether the
-    attitude is a state."""
+    attitude is a state, and its states and inputs from a point-mass leg's (an initial guess)."""
 
     plant: Plant
     x_scale: np.ndarray
@@ -163,6 +169,7 @@ class _Model:
     tilt_cosine: Callable[[ca.MX, ca.MX], ca.MX]
     u_bounds: tuple[np.ndarray, np.ndarray]
     attitude_states: bool
+    from_point_mass: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
 def _model(name: str, v: fl.Vehicle, battery: bt.BatteryParams, reach: float, limits: Limits) -> _Model:
@@ -176,6 +183,7 @@ def _model(name: str, v: fl.Vehicle, battery: bt.BatteryParams, reach: float, li
         thrust = lambda X, U: ca.sqrt(ca.sum1(U[0:3, :] ** 2) + 1e-6)  # noqa: E731
         tilt = lambda X, U: -U[2, :] / thrust(X, U)  # noqa: E731
         bounds = ([-np.inf, -np.inf, -np.inf, 0.0], [np.inf, np.inf, 0.0, limits.generator_power])
+        convert = lambda x, u: (x, u)  # noqa: E731
     elif name == "rigid_body":
         plant = rigid_body_plant(v, battery)
         scales = {**position, "phi": 0.3, "theta": 0.3, "psi": 0.3, "p": 1.0, "q": 1.0, "r": 1.0, **power}
@@ -186,38 +194,106 @@ def _model(name: str, v: fl.Vehicle, battery: bt.BatteryParams, reach: float, li
         thrust = lambda X, U: ca.sum1(pr.thrust(v.propulsor, U[0:n, :]))  # noqa: E731
         tilt = lambda X, U: ca.cos(X[6, :]) * ca.cos(X[7, :])  # noqa: E731
         bounds = ([0.0] * (n + 1), [w_max] * n + [limits.generator_power])
+        convert = lambda x, u: _rigid_from_point_mass(v, x, u)  # noqa: E731
     else:
         raise ValueError(f"model = {name!r}: expected one of {', '.join(MODELS)}")
     x_scale = np.array([scales[s] for s in plant.states], float)[:, None]
     return _Model(plant, x_scale, np.array(u_scale, float)[:, None], hover, thrust, tilt,
-                  tuple(np.array(b, float) for b in bounds), name == "rigid_body")
+                  tuple(np.array(b, float) for b in bounds), name == "rigid_body", convert)
+
+
+def _rigid_from_point_mass(v: fl.Vehicle, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid-body states and inputs of a point-mass leg (``x`` (9, N + 1), ``u`` (4, N)): the attitude that points
+    the thrust ``-T R e_z`` along the thrust vector (ZYX, heading 0: ``f_y = T sin phi``, ``tan theta = f_x / f_z``),
+    body rates 0, equal rotor speeds giving the thrust (eq. 2.12, 3.133)."""
+    held = np.column_stack([u, u[:, -1]])  # the attitude at each node from the thrust held after it
+    total = np.linalg.norm(held[0:3], axis=0)
+    attitude = np.vstack([np.arcsin(held[1] / total), np.arctan2(-held[0], -held[2]), np.zeros((4, total.size))])
+    speed = pr.hover_speed(v.propulsor, total[:-1] / int(v.airframe.rotor_count))
+    rotors = np.repeat(speed[None, :], int(v.airframe.rotor_count), axis=0)
+    return np.vstack([x[0:6], attitude, x[6:9]]), np.vstack([rotors, u[3:4]])
 
 
 def optimise(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, objective: Mapping[str, float],
              limits: Limits = Limits(), nodes: int = 100, soc0: float = 0.8, hover_nodes: int = 4,
-             options: Mapping | None = None, degree: int = 3, model: str = "point_mass") -> Trajectory:
+             options: Mapping | None = None, degree: int = 3, model: str = "point_mass",
+             guess: Trajectory | None = None) -> Trajectory:
     """Optimise ``mission`` for the weighted ``objective`` (``{"fuel": 1}``, ``{"time": 1, "fuel": 0.5}``...).
 
     ``model`` is one of :data:`MODELS`; ``options`` go to the solver over :data:`SOLVER_OPTIONS`;
-    ``degree`` is the Radau degree."""
+    ``degree`` is the Radau degree. ``guess``: a point-mass solution of the same mission and nodes to start
+    from instead of the trapezoidal plan; the rigid body solves the point mass first for it (its attitude
+    and rotor speeds from the thrust vector, its leg durations), which its minimum-time missions need."""
     unknown = sorted(set(objective) - set(OBJECTIVES))
     if unknown or not objective:
         raise ValueError(f"objective {dict(objective)}: expected weights for some of {', '.join(OBJECTIVES)}")
     legs = sg.plan(mission, 0.01)
     reach = max(10.0, max(float(np.max(np.abs(e))) for _, _, e, _ in legs))
     flight_model = _model(model, v, battery, reach, limits)
+    if model == "rigid_body" and guess is None:
+        guess = optimise(v, battery, mission, objective, limits, nodes, soc0, hover_nodes, options, degree)
     planned = [n * 0.01 for *_, n in legs]
     moving = [float(np.linalg.norm(e - s)) > 0 for _, s, e, _ in legs]
     total_moving = sum(t for t, m in zip(planned, moving) if m) or 1.0
     counts = [max(4, round(nodes * t / total_moving)) if m else hover_nodes for t, m in zip(planned, moving)]
     prob = Problem(options={**SOLVER_OPTIONS, **dict(options or {})})
     builder = _Builder(prob, flight_model, v, limits, mission, soc0, degree)
+    seeds = _leg_solutions(guess) if guess is not None and guess.success else [None] * len(legs)
     base = v.airframe.mass
-    for (segment, start, end, _), n, t_plan, move in zip(legs, counts, planned, moving):
+    for (segment, start, end, _), n, t_plan, move, seed in zip(legs, counts, planned, moving, seeds):
         base += segment.mass_change
-        builder.leg(segment, start, end, n, t_plan, move, base)
+        builder.leg(segment, start, end, n, t_plan, move, base, seed)
     builder.finish(objective)
-    return builder.solve()
+    result = builder.solve()
+    return result if result.success else replace(result, shortfall=power_shortfall(v, battery, mission, limits, soc0))
+
+
+def power_shortfall(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, limits: Limits = Limits(),
+                    soc0: float = 0.8) -> str:
+    """Why the power unit cannot fly ``mission``, or ``""``: hover and level flight draw at least the hover power
+    of the leg's mass (thrust at least the weight, eq. 2.12; drive power rising with thrust, eq. 3.133-3.135), so
+    with the generator below it the battery must deliver the difference over the hover legs and the level legs at
+    ``max_speed``; more than the SoC window from ``soc0`` down to the final SoC holds (or a difference above the
+    battery's power limit) cannot be flown. The hover power is taken at the leg's take-off mass: the fuel burnt
+    lightens it by a few per cent, so a mission at the margin is left to the solver."""
+    generator, need, worst, mass = limits.generator_power, 0.0, 0.0, v.airframe.mass
+    for segment, start, end, steps in sg.plan(mission, 0.01):
+        mass += segment.mass_change
+        hover = float(fl.thrust_power(v, mass * GRAVITY))
+        worst = max(worst, hover)
+        moving = float(np.linalg.norm(end - start))
+        if start[2] == end[2] and hover > generator:
+            need += (hover - generator) * (moving / limits.max_speed if moving else steps * 0.01)
+    floor = max(limits.soc[0], soc0 if limits.soc_final is None else limits.soc_final)
+    allowed = max(0.0, soc0 - floor) * bt.energy(battery)
+    if worst <= generator or (need <= allowed and worst - generator <= limits.battery_power):
+        return ""
+    return (f"generator {generator:.0f} W below hover {worst:.0f} W: hover and level flight need about "
+            f"{need / 3600:.1f} Wh from the battery (SoC window {soc0:g} -> {floor:g} allows {allowed / 3600:.1f} Wh, "
+            f"battery power limit {limits.battery_power:.0f} W)")
+
+
+def _leg_solutions(result: Trajectory) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Per leg of a point-mass solution: node states ``(9, n + 1)``, inputs ``(4, n)``, duration."""
+    bounds = [*result.leg_nodes, len(result.time) - 1]
+    x = np.array([result.states[s] for s in STATES])
+    u = np.array([result.inputs[s] for s in INPUTS])
+    return [(x[:, a:b + 1], u[:, a:b], t) for a, b, t in zip(bounds, bounds[1:], result.durations)]
+
+
+def _stage(plant: Plant, colloc: discretise.Collocation) -> ca.Function:
+    """One interval's collocation defects, end state and bus power at its first node, as one SX Function.
+
+    Called once per interval (an unrolled map): with ``jac_penalty`` 0 the NLP's derivatives go
+    through this small function's own sparse Jacobian (and that Jacobian's) instead of forward
+    sweeps with as many directions as the NLP has colours: about half the derivative evaluation
+    time of the mapped formulation, for somewhat more construction."""
+    x0, Xc, u, p, d = (ca.SX.sym(n, *colloc.defects.size_in(i)) for i, n in enumerate(colloc.defects.name_in()))
+    defects, x_end = colloc.defects(x0, Xc, u, p, d)
+    power = plant.output(x0, u, p, d)[0]
+    cheap = {"jac_penalty": 0}
+    return ca.Function(f"{plant.name}_stage", [x0, Xc, u, p, d], ca.cse([defects, x_end, power]),
+                       {**cheap, "jacobian_options": cheap, "der_options": cheap})
 
 
 class _Builder:
@@ -244,10 +320,10 @@ class _Builder:
             self.prob.subject_to(expr <= upper)
         self.groups.append((name, expr, lower, upper))
 
-    def leg(self, segment, start, end, n, t_plan, moving, base_mass):
+    def leg(self, segment, start, end, n, t_plan, moving, base_mass, seed=None):
+        """Add one leg; ``seed`` (point-mass states, inputs, duration) replaces the plan as its initial guess."""
         prob, plant, lim, k, r = self.prob, self.plant, self.limits, len(self.legs), self.row
-        colloc = discretise.collocation(plant, 1.0 / n, self.degree)
-        guess = self._guess(segment, start, t_plan, n, base_mass)
+        guess = self._guess(segment, start, t_plan, n, base_mass) if seed is None else self.model.from_point_mass(*seed[:2])
         X = prob.variable(f"x{k}", (len(plant.states), n + 1), self.x_scale, init=guess[0])
         Xc = prob.variable(f"xc{k}", (len(plant.states), self.degree * n), self.x_scale,
                            init=np.repeat(guess[0][:, 1:], self.degree, axis=1))
@@ -260,9 +336,10 @@ class _Builder:
                                       ("collocation SoC window", Xc[r["soc"], :], *lim.soc)):
             self.constrain(f"leg {k} {name}", ca.vec(rows), low, high)
         T = prob.variable(f"t{k}", 1, t_plan, t_plan / 4 if moving else t_plan, 20 * t_plan if moving else t_plan,
-                          t_plan) if t_plan > 0 else ca.MX(0.0)
+                          t_plan if seed is None else seed[2]) if t_plan > 0 else ca.MX(0.0)
         d = ca.repmat(ca.DM([*self.wind, base_mass]), 1, n)
-        defects, x_end = colloc.defects.map(n)(X[:, :-1], Xc, U, ca.repmat(T, 1, n), d)
+        stage = _stage(plant, discretise.collocation(plant, 1.0 / n, self.degree))
+        defects, x_end, power = stage.map(n, "unroll")(X[:, :-1], Xc, U, ca.repmat(T, 1, n), d)
         self.constrain(f"leg {k} dynamics", ca.vec(defects / ca.repmat(ca.DM(self.x_scale), self.degree, n)))
         self.constrain(f"leg {k} continuity", ca.vec((x_end - X[:, 1:]) / ca.DM(self.x_scale)))
         if self.previous is None:
@@ -285,7 +362,6 @@ class _Builder:
         for where, states, inputs in points:
             self.constrain(f"leg {k} {where}tilt", ca.vec(self.model.tilt_cosine(states, inputs)),
                            math.cos(lim.max_tilt), np.inf)
-        power = plant.output.map(n)(X[:, :-1], U, ca.repmat(T, 1, n), d)[0, :]
         battery = (power - U[-1, :]) / lim.battery_power
         self.constrain(f"leg {k} battery power", ca.vec(battery), -lim.charge_power / lim.battery_power, 1.0)
         self.legs.append((X, U, T, n, base_mass))
@@ -311,7 +387,11 @@ class _Builder:
         scales = {"fuel": float(self.v.fuel_flow(self.hover)) * self.plan_time, "energy": self.hover * self.plan_time,
                   "time": self.plan_time}
         terms = {"fuel": X_end[r["fuel"]], "energy": X_end[r["energy"]], "time": duration}
-        self.prob.minimize(sum(w * terms[name] / scales[name] for name, w in objective.items()))
+        cost = sum(w * terms[name] / scales[name] for name, w in objective.items())
+        if self.model.attitude_states:
+            rates = ca.horzcat(*[leg[0][r["p"]:r["r"] + 1, :] for leg in self.legs])
+            cost += RATE_WEIGHT * ca.sumsqr(rates) / rates.numel()
+        self.prob.minimize(cost)
 
     def solve(self) -> Trajectory:
         sol = self.prob.solve()

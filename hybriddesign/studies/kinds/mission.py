@@ -96,6 +96,10 @@ def mission(study: Study, ctx: RunContext) -> StudyResult:
     with ctx.stage("trajectory optimisation"):
         best = tr.optimise(v, hardware["battery"], plan, opt.objective, limits, opt.nodes, opt.soc0,
                            degree=opt.degree, model=opt.model)
+    air = f"{opt.altitude_m:g} m ISA{opt.temperature_offset_k:+g} K"
+    cannot_fly = f"cannot fly at {air}: {best.shortfall}" if best.shortfall else ""
+    if cannot_fly:
+        ctx.log(cannot_fly)
     cascade = fc.design_cascade(v.airframe, v.rotor_lag, opt.step_s,
                                 max_tilt=math.radians(opt.max_tilt_deg + opt.controller_tilt_margin_deg))
     with ctx.stage("6-DOF flights"):
@@ -112,7 +116,7 @@ def mission(study: Study, ctx: RunContext) -> StudyResult:
         "converged": int(best.success), "solver_status": best.status, "iterations": best.iterations,
         "solve_time_s": best.solve_s, "fuel_g": best.states["fuel"][-1] * 1e3,
         "energy_wh": best.states["energy"][-1] / 3600.0, "duration_s": float(best.time[-1]),
-        "soc_final": best.states["soc"][-1], "worst_violation": best.worst_violation[1],
+        "soc_final": best.states["soc"][-1], "worst_violation": best.worst_violation[1], "cannot_fly": cannot_fly,
         "battery_energy_used_wh": (opt.soc0 - best.states["soc"][-1]) * bt.energy(hardware["battery"]) / 3600.0,
         "tracking_error_max_m": flown.tracking_error, "flown_fuel_g": flown.fuel * 1e3,
         "baseline_fuel_g": baseline.fuel * 1e3, "baseline_duration_s": float(baseline.series["time_s"][-1]),
@@ -199,6 +203,8 @@ def _figure(best: tr.Trajectory, flown: sg.FlownMission, baseline: sg.FlownMissi
 
 def _note(plan: sg.Mission, best: tr.Trajectory, opt: MissionOptions, m: dict) -> str:
     status = "converged" if best.success else f"did NOT converge ({best.status}; worst constraint {best.worst_violation})"
+    if m["cannot_fly"]:
+        status += f": the mission is beyond the power unit, {m['cannot_fly']} (the figures below are its last point)"
     air = (f" at {opt.altitude_m:g} m ISA{opt.temperature_offset_k:+g} K (density "
            f"{atmosphere.air_density(opt.altitude_m, opt.temperature_offset_k):.3f} kg/m^3, engine lapse "
            f"{atmosphere.power_lapse(opt.altitude_m, opt.temperature_offset_k):.3f})")
