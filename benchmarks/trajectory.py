@@ -6,10 +6,12 @@
     (RK45 and LSODA, rtol 1e-6, atol 1e-8) calling the same compiled right-hand side; the
     ratio of wall times and the largest position difference.
 (b) The mission OCPs with the power unit (dash mission, minimum fuel, charge-sustaining):
-    the point mass at 100 and 400 nodes (Radau degree 3, and degree 1 at 100) and the rigid
-    body at 100 nodes, with :data:`hybriddesign.mission.trajectory.SOLVER_OPTIONS` (ipopt,
-    mumps). Wall time of ``Problem.solve`` (solver construction included), iterations, NLP
-    size. The peer, in the same run: a planar quadrotor (x, z, pitch; two rotor thrusts)
+    the point mass at 100 and 400 nodes (Radau degree 3, and degrees 2 and 1 at 100: the fuel
+    against the 400-node figure is the discretisation error) and the rigid body at 100 nodes,
+    also for minimum time (plus 0.1 fuel, SoC down to 0.4, as ``trajectory_dash``), with
+    :data:`hybriddesign.mission.trajectory.SOLVER_OPTIONS` (ipopt, mumps). Wall time of
+    ``Problem.solve`` (solver construction included), of the whole ``optimise`` and its CPU
+    time (the rigid body's include the point-mass solve it starts from), iterations, NLP size. The peer, in the same run: a planar quadrotor (x, z, pitch; two rotor thrusts)
     minimum-energy transfer of 10 m in 5 s, hover to hover, in plain CasADi Opti + ipopt
     (defaults; RK4 multiple shooting, the step an SX Function mapped over the intervals) at 100
     and 400 intervals; ``ratio`` is our wall time over the peer's at the same node count.
@@ -87,13 +89,21 @@ def flight_rows(v: fl.Vehicle) -> list[dict]:
     return rows
 
 
+CASES = (("point_mass", 100, 3, "fuel"), ("point_mass", 100, 2, "fuel"), ("point_mass", 100, 1, "fuel"),
+         ("point_mass", 400, 3, "fuel"), ("rigid_body", 100, 3, "fuel"), ("rigid_body", 100, 3, "time"))
+OBJECTIVES = {"fuel": ({"fuel": 1.0}, tr.Limits()), "time": ({"time": 1.0, "fuel": 0.1}, tr.Limits(soc_final=0.4))}
+
+
 def ocp_rows(v: fl.Vehicle, battery) -> list[dict]:
     mission, rows = sg.load("dash"), []
-    for model, nodes, degree in (("point_mass", 100, 3), ("point_mass", 100, 1), ("point_mass", 400, 3),
-                                 ("rigid_body", 100, 3)):
-        result = tr.optimise(v, battery, mission, {"fuel": 1.0}, nodes=nodes, degree=degree, model=model)
-        rows.append({"case": f"(b) {model} OCP", "nodes": nodes, "method": f"ipopt (mumps), Radau degree {degree}",
-                     "variables": result.size[0], "constraints": result.size[1], "solve_s": result.solve_s,
+    for model, nodes, degree, goal in CASES:
+        objective, limits = OBJECTIVES[goal]
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = tr.optimise(v, battery, mission, objective, limits, nodes=nodes, degree=degree, model=model)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        rows.append({"case": f"(b) {model} OCP, min {goal}", "nodes": nodes,
+                     "method": f"ipopt (mumps), Radau degree {degree}", "variables": result.size[0],
+                     "constraints": result.size[1], "solve_s": result.solve_s, "optimise_s": wall, "optimise_cpu_s": cpu,
                      "iterations": result.iterations, "status": result.status,
                      "fuel_g": result.states["fuel"][-1] * 1e3, "duration_s": float(result.time[-1])})
     return rows
@@ -149,9 +159,10 @@ def main() -> None:
     print(describe())
     print(table(flight_rows(v), ["case", "method", "build_s", "run_s", "rhs_calls", "ratio", "max_diff_m"]))
     print("ratio: scipy wall time / casadi wall time; max_diff_m: largest position difference to the RK4 run")
-    shown = [{**r, **{k: f"{r[k]:.2f}" for k in ("solve_s", "ratio", "fuel_g", "duration_s") if k in r}} for r in ocp]
-    print(table(shown, ["case", "nodes", "method", "variables", "constraints", "solve_s", "iterations", "status",
-                        "ratio", "fuel_g", "duration_s"]))
+    numbers = ("solve_s", "optimise_s", "optimise_cpu_s", "ratio", "fuel_g", "duration_s")
+    shown = [{**r, **{k: f"{r[k]:.2f}" for k in numbers if k in r}} for r in ocp]
+    print(table(shown, ["case", "nodes", "method", "variables", "constraints", "solve_s", "optimise_s", "optimise_cpu_s",
+                        "iterations", "status", "ratio", "fuel_g", "duration_s"]))
     print(f"solver options: {tr.SOLVER_OPTIONS}; ratio: wall time / the peer's at the same nodes; "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print("targets of the missions issue: point mass at 100 nodes under 0.3 s, rigid body at 100 nodes under 3 s")

@@ -50,6 +50,9 @@ MODELS = ("point_mass", "rigid_body")
 # a minimum-time dash leaves the attitude motion between the tilt limits nearly free (ipopt regularises an indefinite
 # Hessian every iteration and had not converged after 1000 iterations, 74.91 s); with it, 53 iterations, 75.43 s.
 RATE_WEIGHT = 0.05
+# Iterations allowed when :func:`power_shortfall` finds the mission beyond the power unit (it may still be flown on
+# the fuel burnt off); the solver's last point is then the answer's best point.
+SHORTFALL_ITERATIONS = 100
 # Adaptive barrier update and bounds passed to ipopt as bounds: about a third of the iterations of
 # the defaults on these missions (28 against 78 on the dash at 100 nodes).
 SOLVER_OPTIONS = {"ipopt.max_iter": 1000, "ipopt.mu_strategy": "adaptive", "detect_simple_bounds": True}
@@ -221,9 +224,11 @@ def optimise(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, obje
     """Optimise ``mission`` for the weighted ``objective`` (``{"fuel": 1}``, ``{"time": 1, "fuel": 0.5}``...).
 
     ``model`` is one of :data:`MODELS`; ``options`` go to the solver over :data:`SOLVER_OPTIONS`;
-    ``degree`` is the Radau degree. ``guess``: a point-mass solution of the same mission and nodes to start
-    from instead of the trapezoidal plan; the rigid body solves the point mass first for it (its attitude
-    and rotor speeds from the thrust vector, its leg durations), which its minimum-time missions need."""
+    ``degree`` is the Radau degree; a mission :func:`power_shortfall` finds beyond the power unit gets
+    :data:`SHORTFALL_ITERATIONS` (unless ``options`` say otherwise). ``guess``: a point-mass solution of the
+    same mission and nodes to start from instead of the trapezoidal plan; the rigid body solves the point mass
+    first for it (its attitude and rotor speeds from the thrust vector, its leg durations), which its
+    minimum-time missions need."""
     unknown = sorted(set(objective) - set(OBJECTIVES))
     if unknown or not objective:
         raise ValueError(f"objective {dict(objective)}: expected weights for some of {', '.join(OBJECTIVES)}")
@@ -236,7 +241,9 @@ def optimise(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, obje
     moving = [float(np.linalg.norm(e - s)) > 0 for _, s, e, _ in legs]
     total_moving = sum(t for t, m in zip(planned, moving) if m) or 1.0
     counts = [max(4, round(nodes * t / total_moving)) if m else hover_nodes for t, m in zip(planned, moving)]
-    prob = Problem(options={**SOLVER_OPTIONS, **dict(options or {})})
+    shortfall = power_shortfall(v, battery, mission, limits, soc0)
+    capped = {"ipopt.max_iter": SHORTFALL_ITERATIONS} if shortfall else {}
+    prob = Problem(options={**SOLVER_OPTIONS, **capped, **dict(options or {})})
     builder = _Builder(prob, flight_model, v, limits, mission, soc0, degree)
     seeds = _leg_solutions(guess) if guess is not None and guess.success else [None] * len(legs)
     base = v.airframe.mass
@@ -245,7 +252,7 @@ def optimise(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, obje
         builder.leg(segment, start, end, n, t_plan, move, base, seed)
     builder.finish(objective)
     result = builder.solve()
-    return result if result.success else replace(result, shortfall=power_shortfall(v, battery, mission, limits, soc0))
+    return result if result.success else replace(result, shortfall=shortfall)
 
 
 def power_shortfall(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, limits: Limits = Limits(),
