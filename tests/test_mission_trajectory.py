@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybriddesign import presets
+from hybriddesign.mission import cruise
 from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
 from hybriddesign.mission import trajectory as tr
@@ -20,7 +21,7 @@ LONG_LEG = sg.from_mapping("leg", {"segments": [{"kind": "cruise", "to_m": [100.
 
 
 def test_min_energy_cruise_speed_is_the_best_range_speed():
-    cruise, best, result = tr.cruise_speed_check(VEHICLE, BATTERY)
+    cruise, best, result = cruise.cruise_speed_check(VEHICLE, BATTERY)
     assert result.success, result.status
     assert 20.0 < best < 40.0  # P ~ |T|^1.5 with quadratic drag: (D/W)^2 = 1/2 at the optimum
     assert cruise == pytest.approx(best, rel=0.05)

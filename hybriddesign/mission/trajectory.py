@@ -28,7 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
-from scipy import interpolate, optimize
+from scipy import interpolate
 
 from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
@@ -330,7 +330,10 @@ class _Builder:
     def leg(self, segment, start, end, n, t_plan, moving, base_mass, seed=None):
         """Add one leg; ``seed`` (point-mass states, inputs, duration) replaces the plan as its initial guess."""
         prob, plant, lim, k, r = self.prob, self.plant, self.limits, len(self.legs), self.row
-        guess = self._guess(segment, start, t_plan, n, base_mass) if seed is None else self.model.from_point_mass(*seed[:2])
+        if seed is None:
+            guess = self._guess(segment, start, t_plan, n, base_mass)
+        else:
+            guess = self.model.from_point_mass(*seed[:2])
         X = prob.variable(f"x{k}", (len(plant.states), n + 1), self.x_scale, init=guess[0])
         Xc = prob.variable(f"xc{k}", (len(plant.states), self.degree * n), self.x_scale,
                            init=np.repeat(guess[0][:, 1:], self.degree, axis=1))
@@ -449,30 +452,3 @@ def references(result: Trajectory, mission: sg.Mission, step: float) -> list[tup
         legs.append((segment.mass_change, ref))
         t0 += duration
     return legs
-
-
-def best_range_speed(v: fl.Vehicle, wind: float = 0.0) -> float:
-    """Air speed minimising the bus energy per ground distance of the power model (level flight into ``wind`` m/s)."""
-    weight = v.airframe.mass * GRAVITY
-
-    def per_distance(speed: float) -> float:
-        drag = -af.drag_force(v.airframe, [speed + wind, 0.0, 0.0])[0]
-        return float(fl.thrust_power(v, math.hypot(weight, drag))) / speed
-
-    return float(optimize.minimize_scalar(per_distance, bounds=(0.5, 80.0), method="bounded").x)
-
-
-def cruise_speed_check(v: fl.Vehicle, battery: bt.BatteryParams, length: float = 4000.0,
-                       nodes: int = 40) -> tuple[float, float, Trajectory]:
-    """``(optimal cruise speed, best-range speed, trajectory)`` of a minimum-energy straight leg with the
-    power and attitude limits relaxed (the unconstrained optimum of the power model)."""
-    leg = sg.from_mapping("long leg", {"accel_m_s2": 2.0, "segments": [
-        {"kind": "takeoff", "altitude_m": 10.0, "speed_m_s": 2.0},
-        {"kind": "cruise", "to_m": [length, 0.0], "speed_m_s": 10.0},
-        {"kind": "landing", "speed_m_s": 2.0}]})
-    free = Limits(max_speed=80.0, max_tilt=math.radians(70.0), thrust_to_weight=4.0, generator_power=1e4,
-                  battery_power=1e4, soc=(0.0, 1.0), soc_final=0.0)
-    result = optimise(v, battery, leg, {"energy": 1.0}, free, nodes=nodes)
-    first, last = result.leg_nodes[1], result.leg_nodes[2]
-    middle = slice(first + (last - first) // 4, last - (last - first) // 4)
-    return float(np.median(np.hypot(result.states["vx"], result.states["vy"])[middle])), best_range_speed(v), result

@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 
 from hybriddesign.control import flight as fc
 from hybriddesign.control.lti import step_metrics, step_response
+from hybriddesign.mission import cruise
 from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
 from hybriddesign.mission import trajectory as tr
@@ -111,7 +112,7 @@ def mission(study: Study, ctx: RunContext) -> StudyResult:
         except RuntimeError as exc:  # no steady state at the mean load: recorded, the study's other results stand
             runs, failure = {}, {"powertrain_completed": 0, "powertrain_events": str(exc)}
     with ctx.stage("cruise-speed check"):
-        cruise, best_range, _ = tr.cruise_speed_check(v, hardware["battery"])
+        cruise, best_range, _ = cruise.cruise_speed_check(v, hardware["battery"])
     metrics = {
         "converged": int(best.success), "solver_status": best.status, "iterations": best.iterations,
         "solve_time_s": best.solve_s, "fuel_g": best.states["fuel"][-1] * 1e3,
