@@ -21,10 +21,10 @@ LONG_LEG = sg.from_mapping("leg", {"segments": [{"kind": "cruise", "to_m": [100.
 
 
 def test_min_energy_cruise_speed_is_the_best_range_speed():
-    cruise, best, result = cruise.cruise_speed_check(VEHICLE, BATTERY)
+    speed, best, result = cruise.cruise_speed_check(VEHICLE, BATTERY)
     assert result.success, result.status
     assert 20.0 < best < 40.0  # P ~ |T|^1.5 with quadratic drag: (D/W)^2 = 1/2 at the optimum
-    assert cruise == pytest.approx(best, rel=0.05)
+    assert speed == pytest.approx(best, rel=0.05)
 
 
 def test_flown_optimum_tracks_and_burns_the_fuel_it_planned():
@@ -117,9 +117,9 @@ def test_a_mission_in_thin_hot_air_needs_more_rotor_power_and_lapses_its_engine(
         kind.MissionOptions(altitude_m=12000.0)
 
 
-def test_one_stage_function_keeps_the_optimum_of_the_mapped_formulation():
-    # fuel (the objective) and duration of the 20-node dash as solved by the mapped defect and bus-power functions
-    # before the stage Function: the reformulation may not move the optimum
+def test_the_20_node_dash_keeps_its_optimum():
+    # fuel (the objective) and duration of the 20-node dash solved by the mapped defect and bus-power functions: a
+    # reformulation of the NLP (one SX stage per interval, say: the same 100-node fuel to 2e-13) may not move them
     result = tr.optimise(VEHICLE, BATTERY, sg.load("dash"), {"fuel": 1.0}, nodes=20)
     assert result.success, result.status
     assert result.states["fuel"][-1] == pytest.approx(0.035792319049876085, rel=1e-6)

@@ -112,7 +112,7 @@ def mission(study: Study, ctx: RunContext) -> StudyResult:
         except RuntimeError as exc:  # no steady state at the mean load: recorded, the study's other results stand
             runs, failure = {}, {"powertrain_completed": 0, "powertrain_events": str(exc)}
     with ctx.stage("cruise-speed check"):
-        cruise, best_range, _ = cruise.cruise_speed_check(v, hardware["battery"])
+        cruise_speed, best_range, _ = cruise.cruise_speed_check(v, hardware["battery"])
     metrics = {
         "converged": int(best.success), "solver_status": best.status, "iterations": best.iterations,
         "solve_time_s": best.solve_s, "fuel_g": best.states["fuel"][-1] * 1e3,
@@ -123,8 +123,8 @@ def mission(study: Study, ctx: RunContext) -> StudyResult:
         "baseline_fuel_g": baseline.fuel * 1e3, "baseline_duration_s": float(baseline.series["time_s"][-1]),
         "baseline_tracking_error_max_m": baseline.tracking_error,
         "fuel_saving_vs_constant_speed_pct": 100.0 * (baseline.fuel - flown.fuel) / baseline.fuel,
-        "cruise_speed_m_s": cruise, "best_range_speed_m_s": best_range,
-        "cruise_speed_error_pct": 100.0 * abs(cruise - best_range) / best_range,
+        "cruise_speed_m_s": cruise_speed, "best_range_speed_m_s": best_range,
+        "cruise_speed_error_pct": 100.0 * abs(cruise_speed - best_range) / best_range,
         **(powertrain_metrics(runs, opt.soc0) if runs else failure),
     }
     tables = {**_tables(best, flown), **({"powertrain": runs["optimal"].frame[::10].reset_index()} if runs else {})}
