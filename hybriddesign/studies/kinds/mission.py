@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 
 from hybriddesign.control import flight as fc
 from hybriddesign.control.lti import step_metrics, step_response
+from hybriddesign.mission import cruise
 from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
 from hybriddesign.mission import trajectory as tr
@@ -94,6 +95,10 @@ def optimum(hardware: dict, opt: MissionOptions, plan: sg.Mission, ctx: RunConte
     with ctx.stage("trajectory optimisation"):
         best = tr.optimise(v, hardware["battery"], plan, opt.objective, limits, opt.nodes, opt.soc0,
                            degree=opt.degree, model=opt.model)
+    air = f"{opt.altitude_m:g} m ISA{opt.temperature_offset_k:+g} K"
+    cannot_fly = f"cannot fly at {air}: {best.shortfall}" if best.shortfall else ""
+    if cannot_fly:
+        ctx.log(cannot_fly)
     cascade = fc.design_cascade(v.airframe, v.rotor_lag, opt.step_s,
                                 max_tilt=math.radians(opt.max_tilt_deg + opt.controller_tilt_margin_deg))
     return v, best, cascade
@@ -115,19 +120,19 @@ def mission(study: Study, ctx: RunContext) -> StudyResult:
         except RuntimeError as exc:  # no steady state at the mean load: recorded, the study's other results stand
             runs, failure = {}, {"powertrain_completed": 0, "powertrain_events": str(exc)}
     with ctx.stage("cruise-speed check"):
-        cruise, best_range, _ = tr.cruise_speed_check(v, hardware["battery"])
+        cruise_speed, best_range, _ = cruise.cruise_speed_check(v, hardware["battery"])
     metrics = {
         "converged": int(best.success), "solver_status": best.status, "iterations": best.iterations,
         "solve_time_s": best.solve_s, "fuel_g": best.states["fuel"][-1] * 1e3,
         "energy_wh": best.states["energy"][-1] / 3600.0, "duration_s": float(best.time[-1]),
-        "soc_final": best.states["soc"][-1], "worst_violation": best.worst_violation[1],
+        "soc_final": best.states["soc"][-1], "worst_violation": best.worst_violation[1], "cannot_fly": cannot_fly,
         "battery_energy_used_wh": (opt.soc0 - best.states["soc"][-1]) * bt.energy(hardware["battery"]) / 3600.0,
         "tracking_error_max_m": flown.tracking_error, "flown_fuel_g": flown.fuel * 1e3,
         "baseline_fuel_g": baseline.fuel * 1e3, "baseline_duration_s": float(baseline.series["time_s"][-1]),
         "baseline_tracking_error_max_m": baseline.tracking_error,
         "fuel_saving_vs_constant_speed_pct": 100.0 * (baseline.fuel - flown.fuel) / baseline.fuel,
-        "cruise_speed_m_s": cruise, "best_range_speed_m_s": best_range,
-        "cruise_speed_error_pct": 100.0 * abs(cruise - best_range) / best_range,
+        "cruise_speed_m_s": cruise_speed, "best_range_speed_m_s": best_range,
+        "cruise_speed_error_pct": 100.0 * abs(cruise_speed - best_range) / best_range,
         **(powertrain_metrics(runs, opt.soc0) if runs else failure),
     }
     tables = {**_tables(best, flown), **({"powertrain": runs["optimal"].frame[::10].reset_index()} if runs else {})}
@@ -207,6 +212,8 @@ def _figure(best: tr.Trajectory, flown: sg.FlownMission, baseline: sg.FlownMissi
 
 def _note(plan: sg.Mission, best: tr.Trajectory, opt: MissionOptions, m: dict) -> str:
     status = "converged" if best.success else f"did NOT converge ({best.status}; worst constraint {best.worst_violation})"
+    if m["cannot_fly"]:
+        status += f": the mission is beyond the power unit, {m['cannot_fly']} (the figures below are its last point)"
     air = (f" at {opt.altitude_m:g} m ISA{opt.temperature_offset_k:+g} K (density "
            f"{atmosphere.air_density(opt.altitude_m, opt.temperature_offset_k):.3f} kg/m^3, engine lapse "
            f"{atmosphere.power_lapse(opt.altitude_m, opt.temperature_offset_k):.3f})")
