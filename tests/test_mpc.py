@@ -240,7 +240,7 @@ def test_the_shipped_missions_are_long_and_the_pulses_reach_the_peak():
 
 @pytest.mark.parametrize("name", ["mpc_qp", "mpc_qp_direct", "rules"])
 def test_a_controller_flies_a_short_mission_on_the_full_plant(setup, name):
-    from hybriddesign.studies.kinds.mpc import _bus_pid
+    from hybriddesign.studies.kinds.mpc import bus_pid
 
     topo, model = setup
     objective = Objective(soc_value=0.3)
@@ -251,7 +251,7 @@ def test_a_controller_flies_a_short_mission_on_the_full_plant(setup, name):
     if name == "rules":
         laws = [PowerFollower(Schedule(), 0.1, start.inputs["throttle_cmd"], throttle_min=0.1).law(name)]
     elif name == "mpc_qp":  # over the bus PID, whose reference it sets
-        laws = [_bus_pid(hardware, start, "bus_reference"), LinearMPC(model, objective, 20, mission.forecast()).law(name)]
+        laws = [bus_pid(hardware, start, "bus_reference"), LinearMPC(model, objective, 20, mission.forecast()).law(name)]
     else:
         laws = [LinearMPC(model, objective, 20, mission.forecast(), output="throttle_cmd").law(name)]
     run = harness.fly(topo.plant, start.states, laws, mission, {**start.inputs, "bus_reference": 48.0}

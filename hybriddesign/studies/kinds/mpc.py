@@ -217,7 +217,7 @@ def _topology(hardware) -> topologies.Topology:
     return topologies.passive(*(hardware[r] for r in ("engine", "generator", "rectifier", "battery", "bus")))
 
 
-def _bus_pid(hardware, start, reference, measurement: str = "bus_voltage"):
+def bus_pid(hardware, start, reference, measurement: str = "bus_voltage"):
     """The thesis' bus loop (sec. 5.3): damping-optimum PID (numeric design, ratios 0.5) at 10 ms on the
     throttle, its reference a number or the energy manager's ``bus_reference``; ``measurement`` the voltage
     of ``hardware["bus"]`` it holds (the semi-active unit's rectifier side: ``input_voltage``)."""
@@ -232,13 +232,13 @@ def _laws(name: str, hardware, model, objective, opt: Options, mission, start, e
     """The controller ``name`` as laws, and the host law whose step time is reported."""
     forecast, output = mission.forecast(error), "bus_reference" if opt.bus_layer == "pid" else "throttle_cmd"
     if name == "pid":
-        return [_bus_pid(hardware, start, opt.pid_reference_v)], None
+        return [bus_pid(hardware, start, opt.pid_reference_v)], None
     if name == "rules":  # over the bus PID: its battery-current loop moves the bus reference, 0.05 V per A
         law = (PowerFollower(Schedule(soc_low=opt.soc_min + 0.1), opt.rules_period_s, opt.pid_reference_v, gain=0.05,
                              limits=(objective.bus_min, objective.bus_max), output=output) if opt.bus_layer == "pid"
                else PowerFollower(Schedule(soc_low=opt.soc_min + 0.1), opt.rules_period_s, start.inputs["throttle_cmd"],
                                   throttle_min=objective.throttle_min))
-        return ([_bus_pid(hardware, start, output)] if opt.bus_layer == "pid" else []) + [law.law(name)], name
+        return ([bus_pid(hardware, start, output)] if opt.bus_layer == "pid" else []) + [law.law(name)], name
     applied = {"output": output, "tracking_gain": opt.tracking_gain}
     end = mission.duration if opt.costate else None
     if name == "mpc_qp":
@@ -248,7 +248,7 @@ def _laws(name: str, hardware, model, objective, opt: Options, mission, start, e
     else:
         law = dp.DPPolicy(dp.solve(*_dp_problem(model, objective, opt, forecast, mission)), model, objective,
                           **applied).law(name)
-    return ([_bus_pid(hardware, start, output)] if opt.bus_layer == "pid" else []) + [law], name
+    return ([bus_pid(hardware, start, output)] if opt.bus_layer == "pid" else []) + [law], name
 
 
 def _dp_problem(model, objective, opt: Options, forecast, mission) -> tuple:

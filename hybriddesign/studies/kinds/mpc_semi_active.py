@@ -95,7 +95,7 @@ def held(topo: topologies.Topology, refs: dict, load_power: float, opt: Options,
 
 def _laws(name: str, hardware, opt: Options, start, ref0: float):
     """The controller ``name`` as laws and the host law whose step time is reported."""
-    throttle = mpc._bus_pid({**hardware, "bus": hardware["bus_in"]}, start, opt.input_reference_v, "input_voltage")
+    throttle = mpc.bus_pid({**hardware, "bus": hardware["bus_in"]}, start, opt.input_reference_v, "input_voltage")
     design = loops.load_sharing_design(hardware["converter"], hardware["bus_dc"], hardware["rig"], CONVERTERS,
                                        (0.5, 0.5))
     reference = opt.reference_v if name == "pid" else "sharing_reference"
