@@ -155,3 +155,14 @@ def test_rigid_body_minimum_time_converges_from_the_point_mass_solution():
     assert rigid.iterations < 200
     # the attitude within an interval shapes the thrust finer than the point mass's held vector: close, not above
     assert rigid.time[-1] == pytest.approx(point.time[-1], rel=0.03)
+
+
+def test_the_mission_kind_runs_end_to_end_and_reports_a_flyable_mission():
+    from hybriddesign.studies.kinds import mission as kind
+    from hybriddesign.studies.registry import RunContext, Study
+
+    hardware = {role: presets.load(*name.split("/")) for role, name in kind.HARDWARE.items()}
+    opt = kind.MissionOptions(mission="dash", objective={"time": 1.0, "fuel": 0.1}, nodes=20, soc_final=0.4)
+    m = kind.mission(Study("t", "mission", opt, hardware), RunContext()).metrics
+    assert m["converged"] == 1 and m["cannot_fly"] == ""
+    assert m["tracking_error_max_m"] < 2.0 and m["fuel_saving_vs_constant_speed_pct"] > 0.0

@@ -95,13 +95,17 @@ def optimum(hardware: dict, opt: MissionOptions, plan: sg.Mission, ctx: RunConte
     with ctx.stage("trajectory optimisation"):
         best = tr.optimise(v, hardware["battery"], plan, opt.objective, limits, opt.nodes, opt.soc0,
                            degree=opt.degree, model=opt.model)
-    air = f"{opt.altitude_m:g} m ISA{opt.temperature_offset_k:+g} K"
-    cannot_fly = f"cannot fly at {air}: {best.shortfall}" if best.shortfall else ""
-    if cannot_fly:
-        ctx.log(cannot_fly)
+    if best.shortfall:
+        ctx.log(cannot_fly(opt, best))
     cascade = fc.design_cascade(v.airframe, v.rotor_lag, opt.step_s,
                                 max_tilt=math.radians(opt.max_tilt_deg + opt.controller_tilt_margin_deg))
     return v, best, cascade
+
+
+def cannot_fly(opt: MissionOptions, best: tr.Trajectory) -> str:
+    """Why the power unit cannot fly the mission at the study's air (``""`` when it can)."""
+    air = f"{opt.altitude_m:g} m ISA{opt.temperature_offset_k:+g} K"
+    return f"cannot fly at {air}: {best.shortfall}" if best.shortfall else ""
 
 
 @register("mission", options=MissionOptions, hardware=HARDWARE)
@@ -125,7 +129,7 @@ def mission(study: Study, ctx: RunContext) -> StudyResult:
         "converged": int(best.success), "solver_status": best.status, "iterations": best.iterations,
         "solve_time_s": best.solve_s, "fuel_g": best.states["fuel"][-1] * 1e3,
         "energy_wh": best.states["energy"][-1] / 3600.0, "duration_s": float(best.time[-1]),
-        "soc_final": best.states["soc"][-1], "worst_violation": best.worst_violation[1], "cannot_fly": cannot_fly,
+        "soc_final": best.states["soc"][-1], "worst_violation": best.worst_violation[1], "cannot_fly": cannot_fly(opt, best),
         "battery_energy_used_wh": (opt.soc0 - best.states["soc"][-1]) * bt.energy(hardware["battery"]) / 3600.0,
         "tracking_error_max_m": flown.tracking_error, "flown_fuel_g": flown.fuel * 1e3,
         "baseline_fuel_g": baseline.fuel * 1e3, "baseline_duration_s": float(baseline.series["time_s"][-1]),
