@@ -176,14 +176,18 @@ def steady_state(
     guess: Mapping[str, float],
     targets: Mapping[str, float] | None = None,
     fixed: Mapping[str, float] | None = None,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
 ) -> SteadyState:
     """Solve ``f(x, u, p0, d) = 0`` (and ``y[k] = target`` for each target) by Newton's method.
 
     Inputs named in ``guess`` are unknowns, solved so that the targets hold (one
     free input per target): the throttle that holds the bus at 48 V, say. States
     named in ``fixed`` are held at the given value and their own equations dropped
-    (a battery's SoC, which drifts whenever it delivers current). A solver failure
-    raises RuntimeError with the solver's status.
+    (a battery's SoC, which drifts whenever it delivers current). The unknowns are
+    scaled by ``plant.scales`` (so the step tolerance is relative). ``bounds``: output
+    name -> (low, high), the physical range of a point. A solver failure, a residual
+    above 1e-6, a non-finite value or an output out of its bounds raises RuntimeError
+    naming the plant, the disturbances, the solver's status and the residual.
     """
     targets, fixed = dict(targets or {}), dict(fixed or {})
     free = [n for n in plant.inputs if n in guess]
@@ -191,8 +195,10 @@ def steady_state(
         raise ValueError(f"{plant.name}: {len(free)} free inputs {free} but {len(targets)} targets {list(targets)}")
     solved = [s for s in plant.states if s not in fixed]
     fixed_inputs = {n: v for n, v in inputs.items() if n not in free}
+    scale = np.concatenate([plant.scale("states")[[plant.index("states", s) for s in solved]],
+                            plant.scale("inputs")[[plant.index("inputs", n) for n in free]]])
     unknowns = ca.SX.sym("z", len(solved) + len(free))
-    value = dict(zip(solved + free, ca.vertsplit(unknowns)))
+    value = dict(zip(solved + free, ca.vertsplit(unknowns * scale)))
     x = ca.vertcat(*[value.get(s, fixed.get(s)) for s in plant.states])
     u = ca.vertcat(*[value.get(n, fixed_inputs.get(n)) for n in plant.inputs])
     d = plant.pack("disturbances", disturbances)
@@ -203,20 +209,32 @@ def steady_state(
     g = ca.Function("g", [unknowns], [ca.vertcat(*residual)])
     solver = ca.rootfinder(f"{plant.name}_steady", "newton", g, {"error_on_fail": False, "max_iter": 200, "abstol": 1e-10,
                                                                     "show_eval_warnings": False})
-    start = [float(guess[n]) for n in solved + free]
-    solution = np.asarray(solver(start)).ravel()
-    status = solver.stats().get("return_status", "unknown")
+    start = np.array([float(guess[n]) for n in solved + free]) / scale
+    solution = np.asarray(solver(start)).ravel() * scale
+    status = solver.stats().get("return_status", "") or "not converged"
     # CasADi's newton can report success on a NaN iterate: check the residual too.
-    residual_norm = float(np.max(np.abs(np.asarray(g(solution)))))
-    if not np.isfinite(residual_norm):
-        status = f"{status} on a non-finite iterate (a model left its domain)"
-    if not solver.stats().get("success", False) or not np.isfinite(residual_norm) or residual_norm > 1e-6:
-        raise RuntimeError(
-            f"{plant.name}: steady state not found (rootfinder status: {status}, residual {residual_norm:.3g})"
-        )
+    residual_norm = float(np.max(np.abs(np.asarray(g(solution / scale)))))
     found = {**fixed, **fixed_inputs, **dict(zip(solved + free, solution))}
     xs = plant.pack("states", {s: found[s] for s in plant.states})
     us = plant.pack("inputs", {n: found[n] for n in plant.inputs})
     ys = np.asarray(plant.output(xs, us, plant.p0, d)).ravel()
-    return SteadyState(plant.unpack("states", xs), plant.unpack("inputs", us), plant.unpack("disturbances", d),
-                       plant.unpack("outputs", ys))
+    point = SteadyState(plant.unpack("states", xs), plant.unpack("inputs", us), plant.unpack("disturbances", d),
+                        plant.unpack("outputs", ys))
+    problem = _steady_problem(point, solver.stats().get("success", False), status, residual_norm, bounds or {})
+    if problem:
+        load = ", ".join(f"{k} = {v:g}" for k, v in point.disturbances.items() if v) or "no disturbance"
+        raise RuntimeError(f"{plant.name} at {load}: steady state not found ({problem}, residual {residual_norm:.3g})")
+    return point
+
+
+def _steady_problem(point: SteadyState, success: bool, status: str, residual_norm: float,
+                    bounds: Mapping[str, tuple[float, float]]) -> str:
+    """Why ``point`` is not an equilibrium ("" when it is one)."""
+    values = [*point.states.values(), *point.inputs.values(), *point.outputs.values()]
+    if not np.all(np.isfinite(values)) or not np.isfinite(residual_norm):
+        return f"rootfinder status: {status} on a non-finite iterate (a model left its domain)"
+    if not success or residual_norm > 1e-6:
+        return f"rootfinder status: {status}"
+    outside = [f"{k} = {point.outputs[k]:.4g} outside {lo:g}..{hi:g}" for k, (lo, hi) in bounds.items()
+               if not lo <= point.outputs[k] <= hi]
+    return f"rootfinder status: {status} at a non-physical point: {'; '.join(outside)}" if outside else ""

@@ -50,6 +50,7 @@ from hybriddesign.models.bus import BusParams
 from hybriddesign.models.dcdc import CascadeGains, ConverterParams
 from hybriddesign.models.engine import EngineParams
 from hybriddesign.models.generator import MachineParams
+from hybriddesign.models.params import plausible_ranges
 from hybriddesign.models.rectifier import RectifierParams
 from hybriddesign.powertrain import branches, linear
 from hybriddesign.powertrain.branches import RPM  # noqa: F401 (rad/s to rpm, used by callers)
@@ -60,6 +61,7 @@ from hybriddesign.powertrain.plant import Plant, SteadyState
 LOAD = ("load_current", "load_conductance", "load_power")
 SOURCES = ("engine_shaft", "battery_chemical", "input_source")
 INFO = ("fuel_power",)
+CONTINUATION_STEPS = 4  # steps of a constant-power load from its equivalent current
 
 @dataclass(frozen=True)
 class Topology:
@@ -111,7 +113,44 @@ class Topology:
         """
         start = {**self.guess, **(guess or {}), **{n: inputs[n] for n in solve_for}}
         fixed = {"soc": bat.check_soc(soc)}
-        return plant_mod.steady_state(self.plant, inputs, disturbances, start, targets, fixed=fixed)
+        solve = lambda load, first: plant_mod.steady_state(  # noqa: E731
+            self.plant, inputs, load, first, targets, fixed=fixed, bounds=self._bounds())
+        try:
+            return solve(disturbances, start)
+        except RuntimeError as direct:
+            if not disturbances.get("load_power"):
+                raise
+            return self._power_continuation(solve, direct, inputs, disturbances, start, solve_for)
+
+    def _bounds(self) -> dict[str, tuple[float, float]]:
+        """Physical range of the bus voltages: 0 to the plausible bus voltage's top, V."""
+        top = plausible_ranges()["bus.nominal_voltage_v"][1]
+        return {n: (0.0, top) for n in ("bus_voltage", "input_voltage") if n in self.plant.outputs}
+
+    def _power_continuation(self, solve: Callable, direct: RuntimeError, inputs: Mapping[str, float],
+                            disturbances: Mapping[str, float], start: Mapping[str, float],
+                            solve_for: Sequence[str]) -> SteadyState:
+        """The constant-power load reached from the current it draws at the guess's bus voltage.
+
+        Newton from a guess on the stiff ``P / v`` term can run the bus voltage away;
+        a current load converges, and each step of ``P`` from it starts at the last
+        point. The direct failure is raised if a step fails.
+        """
+        p = self.plant
+        d = {**dict.fromkeys(LOAD, 0.0), **disturbances}
+        x0 = p.pack("states", {s: start[s] for s in p.states})
+        u0 = p.pack("inputs", {**inputs, **{n: start[n] for n in solve_for}})
+        v0 = float(p.output(x0, u0, p.p0, p.pack("disturbances", d))[p.index("outputs", "bus_voltage")])
+        power, point = d["load_power"], None
+        for share in np.linspace(0.0, 1.0, CONTINUATION_STEPS + 1):
+            step = {**d, "load_current": d["load_current"] + (1.0 - share) * power / v0, "load_power": share * power}
+            try:
+                point = solve(step, start)
+            except RuntimeError as failed:
+                raise RuntimeError(f"{direct}; continuation from {power / v0:.4g} A failed at "
+                                   f"load_power = {share * power:g}") from failed
+            start = {**point.states, **{n: point.inputs[n] for n in solve_for}}
+        return point
 
     def linearise(self, point: SteadyState) -> Linearisation:
         """A, B, C, D (and E, F for the disturbances) of the full plant at ``point``."""
