@@ -71,3 +71,14 @@ def test_full_throttle_branch_is_followed_up_to_its_fold(semi):
     assert np.all(np.diff(speeds) < 0)
     rates = np.linalg.eigvals(semi.linearise(point).A).real
     assert np.sort(rates)[-2] < 0.0  # one zero eigenvalue: the held SoC's drift
+
+
+def test_a_guess_outside_newtons_basin_settles_to_the_stable_point(semi):
+    # throttle 0.3 at 10 A: from the default guess (9500 rpm) Newton left the models' domain;
+    # the plant run from the guess settles near 13 000 rpm, where Newton converges
+    inputs, load10 = {"throttle_cmd": 0.3, **_refs(25.0)}, {"load_current": 10.0}
+    point = semi.steady_state(inputs, load10)
+    assert 12000.0 < point.outputs["speed_rpm"] < 14000.0
+    assert np.sort(np.linalg.eigvals(semi.linearise(point).A).real)[-2] < 0.0
+    residual, scale = semi.balance(point.states, point.inputs, point.disturbances)
+    assert abs(residual) < 1e-9 * scale

@@ -61,7 +61,8 @@ from hybriddesign.powertrain.plant import Plant, SteadyState
 LOAD = ("load_current", "load_conductance", "load_power")
 SOURCES = ("engine_shaft", "battery_chemical", "input_source")
 INFO = ("fuel_power",)
-CONTINUATION_STEPS = 4  # steps of a constant-power load from its equivalent current
+CONTINUATION_STEPS = 4  # steps of each phase of a load continuation
+SETTLE_TIME = 30.0  # s a plant is simulated from a guess Newton fails from: several engine run-up times
 
 @dataclass(frozen=True)
 class Topology:
@@ -111,46 +112,76 @@ class Topology:
         overrides the default state guess. RuntimeError when no equilibrium is found
         (e.g. a load above what the sources can hold).
         """
-        start = {**self.guess, **(guess or {}), **{n: inputs[n] for n in solve_for}}
         fixed = {"soc": bat.check_soc(soc)}
+        start = {**self.guess, **(guess or {}), **{n: inputs[n] for n in solve_for}, **fixed}
         solve = lambda load, first: plant_mod.steady_state(  # noqa: E731
             self.plant, inputs, load, first, targets, fixed=fixed, bounds=self._bounds())
         try:
             return solve(disturbances, start)
         except RuntimeError as direct:
-            if not disturbances.get("load_power"):
-                raise
-            return self._power_continuation(solve, direct, inputs, disturbances, start, solve_for)
+            notes = [str(direct)]
+        for fallback in (self._settled, self._load_continuation):
+            try:
+                return fallback(solve, inputs, disturbances, start, solve_for)
+            except RuntimeError as failed:
+                notes.append(str(failed))
+        raise RuntimeError("; ".join(notes))
 
     def _bounds(self) -> dict[str, tuple[float, float]]:
         """Physical range of the bus voltages: 0 to the plausible bus voltage's top, V."""
         top = plausible_ranges()["bus.nominal_voltage_v"][1]
         return {n: (0.0, top) for n in ("bus_voltage", "input_voltage") if n in self.plant.outputs}
 
-    def _power_continuation(self, solve: Callable, direct: RuntimeError, inputs: Mapping[str, float],
-                            disturbances: Mapping[str, float], start: Mapping[str, float],
-                            solve_for: Sequence[str]) -> SteadyState:
-        """The constant-power load reached from the current it draws at the guess's bus voltage.
+    def _load_continuation(self, solve: Callable, inputs: Mapping[str, float], disturbances: Mapping[str, float],
+                           start: Mapping[str, float], solve_for: Sequence[str]) -> SteadyState:
+        """The load reached in steps, each point starting the next.
 
-        Newton from a guess on the stiff ``P / v`` term can run the bus voltage away;
-        a current load converges, and each step of ``P`` from it starts at the last
-        point. The direct failure is raised if a step fails.
+        The load is ramped up with its constant power ``P`` drawn as the current it draws
+        at the guess's bus voltage ``v0``, then ``P / v0`` is traded for ``P``: Newton on
+        the stiff ``P / v`` term from a guess can run the bus voltage away.
         """
         p = self.plant
         d = {**dict.fromkeys(LOAD, 0.0), **disturbances}
-        x0 = p.pack("states", {s: start[s] for s in p.states})
-        u0 = p.pack("inputs", {**inputs, **{n: start[n] for n in solve_for}})
+        x0, u0 = p.pack("states", {s: start[s] for s in p.states}), self._start_inputs(inputs, start, solve_for)
         v0 = float(p.output(x0, u0, p.p0, p.pack("disturbances", d))[p.index("outputs", "bus_voltage")])
-        power, point = d["load_power"], None
-        for share in np.linspace(0.0, 1.0, CONTINUATION_STEPS + 1):
-            step = {**d, "load_current": d["load_current"] + (1.0 - share) * power / v0, "load_power": share * power}
+        current, power = d["load_current"] + d["load_power"] / v0, d["load_power"]
+        shares = np.linspace(0.0, 1.0, CONTINUATION_STEPS + 1)[1:]
+        steps = [{"load_current": s * current, "load_conductance": s * d["load_conductance"], "load_power": 0.0}
+                 for s in shares]
+        steps += [{**d, "load_current": current - s * power / v0, "load_power": s * power} for s in shares if power]
+        for step in steps:
             try:
                 point = solve(step, start)
             except RuntimeError as failed:
-                raise RuntimeError(f"{direct}; continuation from {power / v0:.4g} A failed at "
-                                   f"load_power = {share * power:g}") from failed
+                shown = ", ".join(f"{k} = {v:.4g}" for k, v in step.items())
+                raise RuntimeError(f"continuation in load failed at {shown}") from failed
             start = {**point.states, **{n: point.inputs[n] for n in solve_for}}
         return point
+
+    def _settled(self, solve: Callable, inputs: Mapping[str, float], disturbances: Mapping[str, float],
+                 start: Mapping[str, float], solve_for: Sequence[str]) -> SteadyState:
+        """Newton from where the plant settles in :data:`SETTLE_TIME` from the guess, inputs and SoC held.
+
+        A guess outside Newton's basin still lies in the basin of a stable equilibrium
+        the plant's own trajectory reaches (the engine running up to the speed of its
+        load, say).
+        """
+        p = self.plant
+        x = ca.SX.sym("x", len(p.states))
+        held = np.array([s != "soc" for s in p.states], dtype=float)
+        ode = p.rhs(x, self._start_inputs(inputs, start, solve_for), p.p0, p.pack("disturbances", disturbances))
+        settle = ca.integrator(f"{p.name}_settle", "cvodes", {"x": x, "ode": ode * held}, 0.0, SETTLE_TIME,
+                               {"disable_internal_warnings": True, "max_num_steps": 5000})
+        try:
+            xf = settle(x0=p.pack("states", {s: start[s] for s in p.states}))["xf"]
+        except RuntimeError as failed:
+            raise RuntimeError(f"the plant did not settle in {SETTLE_TIME:g} s from the guess (it stalled or "
+                               f"left its domain)") from failed
+        return solve(disturbances, {**start, **p.unpack("states", xf)})
+
+    def _start_inputs(self, inputs: Mapping[str, float], start: Mapping[str, float],
+                      solve_for: Sequence[str]) -> np.ndarray:
+        return self.plant.pack("inputs", {**inputs, **{n: start[n] for n in solve_for}})
 
     def linearise(self, point: SteadyState) -> Linearisation:
         """A, B, C, D (and E, F for the disturbances) of the full plant at ``point``."""
