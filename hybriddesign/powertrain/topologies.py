@@ -31,8 +31,11 @@ Steady states are solved with SoC held (it drifts whenever the battery delivers
 current, so it has no equilibrium): :meth:`Topology.steady_state` solves all other
 states, and the returned point holds SoC among the states so :meth:`Topology.linearise`
 linearises the whole plant (whose SoC row then carries the constant drift ``-i_b / Q``).
-A load the sources cannot hold makes the rootfinder fail: RuntimeError with the
-solver status (from :func:`hybriddesign.powertrain.plant.steady_state`).
+When Newton fails from the guess the plant is simulated from it until it settles,
+then the load is reached by continuation; a point is accepted only with its bus
+voltages between 0 and the plausible bus voltage's top. A load the sources cannot
+hold raises RuntimeError naming the load, the solver status and the residual of
+each attempt (from :func:`hybriddesign.powertrain.plant.steady_state`).
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ LOAD = ("load_current", "load_conductance", "load_power")
 SOURCES = ("engine_shaft", "battery_chemical", "input_source")
 INFO = ("fuel_power",)
 CONTINUATION_STEPS = 4  # steps of each phase of a load continuation
-SETTLE_TIME = 30.0  # s a plant is simulated from a guess Newton fails from: several engine run-up times
+SETTLE_TIME = 30.0  # s a plant is simulated from a guess Newton fails from (engine run-ups take seconds)
 
 @dataclass(frozen=True)
 class Topology:
@@ -109,7 +112,9 @@ class Topology:
         ``inputs`` gives every input; those named in ``solve_for`` are unknowns (their
         given values start the search) fixed by ``targets`` (output name -> value),
         e.g. ``solve_for=["throttle_cmd"], targets={"bus_voltage": 48}``. ``guess``
-        overrides the default state guess. RuntimeError when no equilibrium is found
+        overrides the default state guess. If Newton fails from it, it starts again where
+        the plant settles (:meth:`_settled`), then follows the load up
+        (:meth:`_load_continuation`). RuntimeError when no physical equilibrium is found
         (e.g. a load above what the sources can hold).
         """
         fixed = {"soc": bat.check_soc(soc)}
