@@ -41,8 +41,14 @@ def test_constant_power_on_the_converter_bus_is_drawn_at_a_physical_voltage(bus_
 
 
 def test_semi_active_constant_power_with_the_throttle_holding_48v_in(semi):
-    point = semi.steady_state({"throttle_cmd": 0.3, **_refs(25.0)}, {"load_power": 1500.0},
-                              targets={"input_voltage": 48.0}, solve_for=["throttle_cmd"])
+    # from the default guess the root at v_dc ~ 7e15 V was reported; now it is refused (no fallback
+    # with a solved input), and the point is reached from a physical guess
+    inputs, kw = {"throttle_cmd": 0.3, **_refs(25.0)}, dict(targets={"input_voltage": 48.0}, solve_for=["throttle_cmd"])
+    with pytest.raises(RuntimeError, match=r"^semi_active_4_single_map at load_power = 1500: .*non-physical point: "
+                                           r"bus_voltage = .*e\+15 outside"):
+        semi.steady_state(inputs, {"load_power": 1500.0}, **kw)
+    near = semi.steady_state(inputs, {"load_current": 60.0}, **kw)
+    point = semi.steady_state(inputs, {"load_power": 1500.0}, guess=near.states, **kw)
     v = point.outputs["bus_voltage"]
     assert 20.0 < v < 25.0
     assert v * point.outputs["load_current"] == pytest.approx(1500.0, rel=1e-9)

@@ -31,9 +31,9 @@ Steady states are solved with SoC held (it drifts whenever the battery delivers
 current, so it has no equilibrium): :meth:`Topology.steady_state` solves all other
 states, and the returned point holds SoC among the states so :meth:`Topology.linearise`
 linearises the whole plant (whose SoC row then carries the constant drift ``-i_b / Q``).
-When Newton fails from the guess the plant is simulated from it until it settles,
-then the load is reached by continuation; a point is accepted only with its bus
-voltages between 0 and the plausible bus voltage's top. A load the sources cannot
+When Newton fails from the guess with every input given, the plant is simulated from
+it until it settles, then the load is reached by continuation; a point is accepted
+only with its bus voltages between 0 and the plausible bus voltage's top. A load the sources cannot
 hold raises RuntimeError naming the load, the solver status and the residual of
 each attempt (from :func:`hybriddesign.powertrain.plant.steady_state`).
 """
@@ -112,10 +112,10 @@ class Topology:
         ``inputs`` gives every input; those named in ``solve_for`` are unknowns (their
         given values start the search) fixed by ``targets`` (output name -> value),
         e.g. ``solve_for=["throttle_cmd"], targets={"bus_voltage": 48}``. ``guess``
-        overrides the default state guess. If Newton fails from it, it starts again where
-        the plant settles (:meth:`_settled`), then follows the load up
-        (:meth:`_load_continuation`). RuntimeError when no physical equilibrium is found
-        (e.g. a load above what the sources can hold).
+        overrides the default state guess. If Newton fails from it with every input given,
+        it starts again where the plant settles (:meth:`_settled`), then follows the load
+        up (:meth:`_load_continuation`). RuntimeError when no physical equilibrium is
+        found (e.g. a load above what the sources can hold).
         """
         fixed = {"soc": bat.check_soc(soc)}
         start = {**self.guess, **(guess or {}), **{n: inputs[n] for n in solve_for}, **fixed}
@@ -124,10 +124,12 @@ class Topology:
         try:
             return solve(disturbances, start)
         except RuntimeError as direct:
+            if solve_for:  # a target may hold over a range of inputs (a blocked battery's zero current)
+                raise
             notes = [str(direct)]
         for fallback in (self._settled, self._load_continuation):
             try:
-                return fallback(solve, inputs, disturbances, start, solve_for)
+                return fallback(solve, inputs, disturbances, start)
             except RuntimeError as failed:
                 notes.append(str(failed))
         raise RuntimeError("; ".join(notes))
@@ -138,7 +140,7 @@ class Topology:
         return {n: (0.0, top) for n in ("bus_voltage", "input_voltage") if n in self.plant.outputs}
 
     def _load_continuation(self, solve: Callable, inputs: Mapping[str, float], disturbances: Mapping[str, float],
-                           start: Mapping[str, float], solve_for: Sequence[str]) -> SteadyState:
+                           start: Mapping[str, float]) -> SteadyState:
         """The load reached in steps, each point starting the next.
 
         The load is ramped up with its constant power ``P`` drawn as the current it draws
@@ -147,7 +149,7 @@ class Topology:
         """
         p = self.plant
         d = {**dict.fromkeys(LOAD, 0.0), **disturbances}
-        x0, u0 = p.pack("states", {s: start[s] for s in p.states}), self._start_inputs(inputs, start, solve_for)
+        x0, u0 = p.pack("states", {s: start[s] for s in p.states}), p.pack("inputs", inputs)
         v0 = float(p.output(x0, u0, p.p0, p.pack("disturbances", d))[p.index("outputs", "bus_voltage")])
         current, power = d["load_current"] + d["load_power"] / v0, d["load_power"]
         shares = np.linspace(0.0, 1.0, CONTINUATION_STEPS + 1)[1:]
@@ -160,11 +162,11 @@ class Topology:
             except RuntimeError as failed:
                 shown = ", ".join(f"{k} = {v:.4g}" for k, v in step.items())
                 raise RuntimeError(f"continuation in load failed at {shown}") from failed
-            start = {**point.states, **{n: point.inputs[n] for n in solve_for}}
+            start = point.states
         return point
 
     def _settled(self, solve: Callable, inputs: Mapping[str, float], disturbances: Mapping[str, float],
-                 start: Mapping[str, float], solve_for: Sequence[str]) -> SteadyState:
+                 start: Mapping[str, float]) -> SteadyState:
         """Newton from where the plant settles in :data:`SETTLE_TIME` from the guess, inputs and SoC held.
 
         A guess outside Newton's basin still lies in the basin of a stable equilibrium
@@ -174,7 +176,7 @@ class Topology:
         p = self.plant
         x = ca.SX.sym("x", len(p.states))
         held = np.array([s != "soc" for s in p.states], dtype=float)
-        ode = p.rhs(x, self._start_inputs(inputs, start, solve_for), p.p0, p.pack("disturbances", disturbances))
+        ode = p.rhs(x, p.pack("inputs", inputs), p.p0, p.pack("disturbances", disturbances))
         settle = ca.integrator(f"{p.name}_settle", "cvodes", {"x": x, "ode": ode * held}, 0.0, SETTLE_TIME,
                                {"disable_internal_warnings": True, "max_num_steps": 5000})
         try:
@@ -183,10 +185,6 @@ class Topology:
             raise RuntimeError(f"the plant did not settle in {SETTLE_TIME:g} s from the guess (it stalled or "
                                f"left its domain)") from failed
         return solve(disturbances, {**start, **p.unpack("states", xf)})
-
-    def _start_inputs(self, inputs: Mapping[str, float], start: Mapping[str, float],
-                      solve_for: Sequence[str]) -> np.ndarray:
-        return self.plant.pack("inputs", {**inputs, **{n: start[n] for n in solve_for}})
 
     def linearise(self, point: SteadyState) -> Linearisation:
         """A, B, C, D (and E, F for the disturbances) of the full plant at ``point``."""
