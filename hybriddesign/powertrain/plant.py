@@ -177,14 +177,16 @@ def steady_state(
     targets: Mapping[str, float] | None = None,
     fixed: Mapping[str, float] | None = None,
     bounds: Mapping[str, tuple[float, float]] | None = None,
+    scaled: bool = False,
 ) -> SteadyState:
     """Solve ``f(x, u, p0, d) = 0`` (and ``y[k] = target`` for each target) by Newton's method.
 
     Inputs named in ``guess`` are unknowns, solved so that the targets hold (one
     free input per target): the throttle that holds the bus at 48 V, say. States
     named in ``fixed`` are held at the given value and their own equations dropped
-    (a battery's SoC, which drifts whenever it delivers current). The unknowns are
-    scaled by ``plant.scales`` (so the step tolerance is relative). ``bounds``: output
+    (a battery's SoC, which drifts whenever it delivers current). ``scaled``: solve for
+    the unknowns over ``plant.scales`` (the step tolerance then relative: no stall on
+    round-off where speeds are 1e3 rad/s). ``bounds``: output
     name -> (low, high), the physical range of a point. A solver failure, a residual
     above 1e-6, a non-finite value or an output out of its bounds raises RuntimeError
     naming the plant, the disturbances, the solver's status and the residual.
@@ -196,7 +198,7 @@ def steady_state(
     solved = [s for s in plant.states if s not in fixed]
     fixed_inputs = {n: v for n, v in inputs.items() if n not in free}
     scale = np.concatenate([plant.scale("states")[[plant.index("states", s) for s in solved]],
-                            plant.scale("inputs")[[plant.index("inputs", n) for n in free]]])
+                            plant.scale("inputs")[[plant.index("inputs", n) for n in free]]]) if scaled else 1.0
     unknowns = ca.SX.sym("z", len(solved) + len(free))
     value = dict(zip(solved + free, ca.vertsplit(unknowns * scale)))
     x = ca.vertcat(*[value.get(s, fixed.get(s)) for s in plant.states])

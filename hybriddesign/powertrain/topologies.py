@@ -31,11 +31,11 @@ Steady states are solved with SoC held (it drifts whenever the battery delivers
 current, so it has no equilibrium): :meth:`Topology.steady_state` solves all other
 states, and the returned point holds SoC among the states so :meth:`Topology.linearise`
 linearises the whole plant (whose SoC row then carries the constant drift ``-i_b / Q``).
-When Newton fails from the guess with every input given, the plant is simulated from
-it until it settles, then the load is reached by continuation; a point is accepted
-only with its bus voltages between 0 and the plausible bus voltage's top. A load the sources cannot
-hold raises RuntimeError naming the load, the solver status and the residual of
-each attempt (from :func:`hybriddesign.powertrain.plant.steady_state`).
+When Newton fails from the guess with every input given, it is tried scaled, from
+where the plant settles, then by continuation in load; a point is accepted only with
+its bus voltages between 0 and the plausible bus voltage's top. A load the sources
+cannot hold raises RuntimeError naming the load, the solver status and the residual
+of each attempt (from :func:`hybriddesign.powertrain.plant.steady_state`).
 """
 
 from __future__ import annotations
@@ -113,23 +113,26 @@ class Topology:
         given values start the search) fixed by ``targets`` (output name -> value),
         e.g. ``solve_for=["throttle_cmd"], targets={"bus_voltage": 48}``. ``guess``
         overrides the default state guess. If Newton fails from it with every input given,
-        it starts again where the plant settles (:meth:`_settled`), then follows the load
-        up (:meth:`_load_continuation`). RuntimeError when no physical equilibrium is
-        found (e.g. a load above what the sources can hold).
+        it tries again with its unknowns scaled, then from where the plant settles
+        (:meth:`_settled`), then following the load up (:meth:`_load_continuation`).
+        RuntimeError when no physical equilibrium is found (e.g. a load above what the
+        sources can hold).
         """
         fixed = {"soc": bat.check_soc(soc)}
         start = {**self.guess, **(guess or {}), **{n: inputs[n] for n in solve_for}, **fixed}
-        solve = lambda load, first: plant_mod.steady_state(  # noqa: E731
-            self.plant, inputs, load, first, targets, fixed=fixed, bounds=self._bounds())
+        solve = lambda load, first, scaled=True: plant_mod.steady_state(  # noqa: E731
+            self.plant, inputs, load, first, targets, fixed=fixed, bounds=self._bounds(), scaled=scaled)
         try:
-            return solve(disturbances, start)
+            return solve(disturbances, start, scaled=False)
         except RuntimeError as direct:
             if solve_for:  # a target may hold over a range of inputs (a blocked battery's zero current)
                 raise
             notes = [str(direct)]
-        for fallback in (self._settled, self._load_continuation):
+        retries = (lambda: solve(disturbances, start), lambda: self._settled(solve, inputs, disturbances, start),
+                   lambda: self._load_continuation(solve, inputs, disturbances, start))
+        for retry in retries:
             try:
-                return fallback(solve, inputs, disturbances, start)
+                return retry()
             except RuntimeError as failed:
                 notes.append(str(failed))
         raise RuntimeError("; ".join(notes))
