@@ -28,14 +28,17 @@ def semi():
                          load("bus", "thesis-semiactive-24v"))
 
 
-@pytest.mark.parametrize("power", [200.0, 2000.0])
+@pytest.mark.parametrize("power", [200.0, 3000.0])
 def test_constant_power_on_the_converter_bus_is_drawn_at_a_physical_voltage(bus_side, power):
-    # from the default guess Newton used to run v_dc away to ~1e15 V (P / v -> 0) and report success
+    # from the default guess Newton used to run v_dc away to ~1e15 V (P / v -> 0) and report success;
+    # at 3000 W the 4 x 25 A converters are at their limit and the battery carries the rest
     point = bus_side.steady_state(_refs(25.0), {"load_power": power})
-    v = point.outputs["bus_voltage"]
+    v, out = point.outputs["bus_voltage"], point.outputs
     assert 20.0 < v < 25.0
-    assert v * point.outputs["load_current"] == pytest.approx(power, rel=1e-9)
-    assert point.outputs["battery_current"] < 1e-6  # 4 x 25 A carry it: the pack stays blocked
+    assert v * out["load_current"] == pytest.approx(power, rel=1e-9)
+    sources = out["battery_current"] + sum(out[f"converter_current_{k}"] for k in range(1, 5))
+    assert sources == pytest.approx(out["load_current"], rel=1e-9)
+    assert (out["battery_current"] > 10.0) == (power > 2500.0)
     current = bus_side.steady_state(_refs(25.0), {"load_current": power / v})
     assert current.outputs["bus_voltage"] == pytest.approx(v, rel=1e-9)
 

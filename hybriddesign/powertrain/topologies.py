@@ -128,8 +128,9 @@ class Topology:
             if solve_for:  # a target may hold over a range of inputs (a blocked battery's zero current)
                 raise
             notes = [str(direct)]
-        retries = (lambda: solve(disturbances, start), lambda: self._settled(solve, inputs, disturbances, start),
-                   lambda: self._load_continuation(solve, inputs, disturbances, start))
+        retries = [lambda: solve(disturbances, start), lambda: self._settled(solve, inputs, disturbances, start)]
+        retries += [lambda ramp=ramp: self._load_continuation(solve, inputs, disturbances, start, ramp)
+                    for ramp in ((False, True) if disturbances.get("load_power") else (True,))]
         for retry in retries:
             try:
                 return retry()
@@ -143,12 +144,13 @@ class Topology:
         return {n: (0.0, top) for n in ("bus_voltage", "input_voltage") if n in self.plant.outputs}
 
     def _load_continuation(self, solve: Callable, inputs: Mapping[str, float], disturbances: Mapping[str, float],
-                           start: Mapping[str, float]) -> SteadyState:
+                           start: Mapping[str, float], ramp: bool) -> SteadyState:
         """The load reached in steps, each point starting the next.
 
-        The load is ramped up with its constant power ``P`` drawn as the current it draws
-        at the guess's bus voltage ``v0``, then ``P / v0`` is traded for ``P``: Newton on
-        the stiff ``P / v`` term from a guess can run the bus voltage away.
+        The load, its constant power ``P`` drawn as the current it draws at the guess's
+        bus voltage ``v0``, is applied at once or (``ramp``) in steps; then ``P / v0`` is
+        traded for ``P``: Newton on the stiff ``P / v`` term from a guess can run the bus
+        voltage away.
         """
         p = self.plant
         d = {**dict.fromkeys(LOAD, 0.0), **disturbances}
@@ -157,7 +159,7 @@ class Topology:
         current, power = d["load_current"] + d["load_power"] / v0, d["load_power"]
         shares = np.linspace(0.0, 1.0, CONTINUATION_STEPS + 1)[1:]
         steps = [{"load_current": s * current, "load_conductance": s * d["load_conductance"], "load_power": 0.0}
-                 for s in shares]
+                 for s in (shares if ramp else [1.0])]
         steps += [{**d, "load_current": current - s * power / v0, "load_power": s * power} for s in shares if power]
         for step in steps:
             try:
