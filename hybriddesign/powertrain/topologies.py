@@ -31,8 +31,11 @@ Steady states are solved with SoC held (it drifts whenever the battery delivers
 current, so it has no equilibrium): :meth:`Topology.steady_state` solves all other
 states, and the returned point holds SoC among the states so :meth:`Topology.linearise`
 linearises the whole plant (whose SoC row then carries the constant drift ``-i_b / Q``).
-A load the sources cannot hold makes the rootfinder fail: RuntimeError with the
-solver status (from :func:`hybriddesign.powertrain.plant.steady_state`).
+When Newton fails from the guess with every input given, it is tried scaled, from
+where the plant settles, then by continuation in load; a point is accepted only with
+its bus voltages between 0 and the plausible bus voltage's top. A load the sources
+cannot hold raises RuntimeError naming the load, the solver status and the residual
+of each attempt (from :func:`hybriddesign.powertrain.plant.steady_state`).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ from hybriddesign.models.bus import BusParams
 from hybriddesign.models.dcdc import CascadeGains, ConverterParams
 from hybriddesign.models.engine import EngineParams
 from hybriddesign.models.generator import MachineParams
+from hybriddesign.models.params import plausible_ranges
 from hybriddesign.models.rectifier import RectifierParams
 from hybriddesign.powertrain import branches, linear
 from hybriddesign.powertrain.branches import RPM  # noqa: F401 (rad/s to rpm, used by callers)
@@ -60,6 +64,8 @@ from hybriddesign.powertrain.plant import Plant, SteadyState
 LOAD = ("load_current", "load_conductance", "load_power")
 SOURCES = ("engine_shaft", "battery_chemical", "input_source")
 INFO = ("fuel_power",)
+CONTINUATION_STEPS = 4  # steps of each phase of a load continuation
+SETTLE_TIME = 30.0  # s a plant is simulated from a guess Newton fails from (engine run-ups take seconds)
 
 @dataclass(frozen=True)
 class Topology:
@@ -106,12 +112,84 @@ class Topology:
         ``inputs`` gives every input; those named in ``solve_for`` are unknowns (their
         given values start the search) fixed by ``targets`` (output name -> value),
         e.g. ``solve_for=["throttle_cmd"], targets={"bus_voltage": 48}``. ``guess``
-        overrides the default state guess. RuntimeError when no equilibrium is found
-        (e.g. a load above what the sources can hold).
+        overrides the default state guess. If Newton fails from it with every input given,
+        it tries again with its unknowns scaled, then from where the plant settles
+        (:meth:`_settled`), then following the load up (:meth:`_load_continuation`).
+        RuntimeError when no physical equilibrium is found (e.g. a load above what the
+        sources can hold).
         """
-        start = {**self.guess, **(guess or {}), **{n: inputs[n] for n in solve_for}}
         fixed = {"soc": bat.check_soc(soc)}
-        return plant_mod.steady_state(self.plant, inputs, disturbances, start, targets, fixed=fixed)
+        start = {**self.guess, **(guess or {}), **{n: inputs[n] for n in solve_for}, **fixed}
+        solve = lambda load, first, scaled=True: plant_mod.steady_state(  # noqa: E731
+            self.plant, inputs, load, first, targets, fixed=fixed, bounds=self._bounds(), scaled=scaled)
+        try:
+            return solve(disturbances, start, scaled=False)
+        except RuntimeError as direct:
+            if solve_for:  # a target may hold over a range of inputs (a blocked battery's zero current)
+                raise
+            notes = [str(direct)]
+        retries = [lambda: solve(disturbances, start), lambda: self._settled(solve, inputs, disturbances, start)]
+        retries += [lambda ramp=ramp: self._load_continuation(solve, inputs, disturbances, start, ramp)
+                    for ramp in ((False, True) if disturbances.get("load_power") else (True,))]
+        for retry in retries:
+            try:
+                return retry()
+            except RuntimeError as failed:
+                notes.append(str(failed))
+        raise RuntimeError("; ".join(notes))
+
+    def _bounds(self) -> dict[str, tuple[float, float]]:
+        """Physical range of the bus voltages: 0 to the plausible bus voltage's top, V."""
+        top = plausible_ranges()["bus.nominal_voltage_v"][1]
+        return {n: (0.0, top) for n in ("bus_voltage", "input_voltage") if n in self.plant.outputs}
+
+    def _load_continuation(self, solve: Callable, inputs: Mapping[str, float], disturbances: Mapping[str, float],
+                           start: Mapping[str, float], ramp: bool) -> SteadyState:
+        """The load reached in steps, each point starting the next.
+
+        The load, its constant power ``P`` drawn as the current it draws at the guess's
+        bus voltage ``v0``, is applied at once or (``ramp``) in steps; then ``P / v0`` is
+        traded for ``P``: Newton on the stiff ``P / v`` term from a guess can run the bus
+        voltage away.
+        """
+        p = self.plant
+        d = {**dict.fromkeys(LOAD, 0.0), **disturbances}
+        x0, u0 = p.pack("states", {s: start[s] for s in p.states}), p.pack("inputs", inputs)
+        v0 = float(p.output(x0, u0, p.p0, p.pack("disturbances", d))[p.index("outputs", "bus_voltage")])
+        current, power = d["load_current"] + d["load_power"] / v0, d["load_power"]
+        shares = np.linspace(0.0, 1.0, CONTINUATION_STEPS + 1)[1:]
+        steps = [{"load_current": s * current, "load_conductance": s * d["load_conductance"], "load_power": 0.0}
+                 for s in (shares if ramp else [1.0])]
+        steps += [{**d, "load_current": current - s * power / v0, "load_power": s * power} for s in shares if power]
+        for step in steps:
+            try:
+                point = solve(step, start)
+            except RuntimeError as failed:
+                shown = ", ".join(f"{k} = {v:.4g}" for k, v in step.items())
+                raise RuntimeError(f"continuation in load failed at {shown}") from failed
+            start = point.states
+        return point
+
+    def _settled(self, solve: Callable, inputs: Mapping[str, float], disturbances: Mapping[str, float],
+                 start: Mapping[str, float]) -> SteadyState:
+        """Newton from where the plant settles in :data:`SETTLE_TIME` from the guess, inputs and SoC held.
+
+        A guess outside Newton's basin still lies in the basin of a stable equilibrium
+        the plant's own trajectory reaches (the engine running up to the speed of its
+        load, say).
+        """
+        p = self.plant
+        x = ca.SX.sym("x", len(p.states))
+        held = np.array([s != "soc" for s in p.states], dtype=float)
+        ode = p.rhs(x, p.pack("inputs", inputs), p.p0, p.pack("disturbances", disturbances))
+        settle = ca.integrator(f"{p.name}_settle", "cvodes", {"x": x, "ode": ode * held}, 0.0, SETTLE_TIME,
+                               {"disable_internal_warnings": True, "max_num_steps": 5000})
+        try:
+            xf = settle(x0=p.pack("states", {s: start[s] for s in p.states}))["xf"]
+        except RuntimeError as failed:
+            raise RuntimeError(f"the plant did not settle in {SETTLE_TIME:g} s from the guess (it stalled or "
+                               f"left its domain)") from failed
+        return solve(disturbances, {**start, **p.unpack("states", xf)})
 
     def linearise(self, point: SteadyState) -> Linearisation:
         """A, B, C, D (and E, F for the disturbances) of the full plant at ``point``."""
