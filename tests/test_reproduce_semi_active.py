@@ -349,3 +349,33 @@ def test_a_load_sharing_step_that_ends_in_an_event_keeps_the_other_steps_figures
     m = sa.reproduce_load_sharing(dataclasses.replace(study, options=options), RunContext()).metrics
     assert m["large_event"].startswith("non_finite at 0.001 s") and "large_steady_state_error_v" not in m
     assert "large_steady_state_error_pct" not in m and m["small_voltage_dip_v"] > 0
+
+
+@pytest.mark.parametrize("name", ["reproduce_buck_cascade", "reproduce_load_sharing"])
+def test_fixed_newton_iterations_match_the_rootfinder(name):
+    """The unrolled (compilable) Newton step against CasADi's rootfinder on each study's run (for the
+    bus, the large step: the battery diode switches on). Measured: 6e-12 V and 2e-10 A (buck, 2
+    iterations), 5e-13 A (bus, 3); residuals 1e-16 to 2e-16, held at 1e-12 and 1e-9 of the signal."""
+    study = config.load(STUDIES / f"{name}.toml").study
+
+    def run(iterations):
+        opt = study.options.model_copy(update={"newton_iterations": iterations})
+        if name == "reproduce_buck_cascade":
+            return sa.run_buck_cascade(study.hardware["converter"], study.hardware["rig"], opt)[0]
+        return sa.run_load_sharing(dict(study.hardware), opt, opt.large_step_a)[0]
+
+    fixed, reference = run(study.options.newton_iterations or 3), run(None)
+    assert fixed.settings["newton_iterations"] and reference.settings["newton_iterations"] is None
+    assert not fixed.events and not reference.events and fixed.frame.shape == reference.frame.shape
+    assert fixed.settings["residual_max"] < 1e-12
+    scale = 1.0 + reference.frame.abs().max()
+    assert ((fixed.frame - reference.frame).abs().max() <= 1e-9 * scale).all()
+
+
+def test_a_fixed_newton_step_that_does_not_converge_ends_the_run():
+    """One iteration is too few at the load step (measured: scaled residual 3.6e-3): an event, not silent."""
+    study = config.load(STUDIES / "reproduce_load_sharing.toml").study
+    opt = study.options.model_copy(update={"newton_iterations": 1})
+    result = sa.run_load_sharing(dict(study.hardware), opt, opt.large_step_a)[0]
+    assert [e.kind for e in result.events] == ["step_residual"] and result.events[0].time == opt.t_step_s
+    assert result.settings["residual_max"] > 1e-6

@@ -173,13 +173,14 @@ def _step_integrator(plant: Plant, method: str, h: float, newton_iterations: int
     return discretise.newton_step(plant, method, h, newton_iterations, sym, sparse_qr=True)
 
 
-def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
+def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym, merge=True):
     """One simulation step as a Function ``(carry, w) -> (carry_next, log)``, and ``measure``.
 
     ``carry = [x; written inputs; controller states; last sub-step increment; p; law parameters]``,
     ``w = [channels; update flags]``; the laws' ``parameters`` are kernel inputs, not constants,
     ``log = [x; u; y; max step residual]`` at the start of the step, ``u`` as sampled then;
     ``measure(carry, w)`` is that log row without the integration (the record's last row).
+    ``merge`` (SX only): merge common subexpressions (:data:`MERGE_MIN_STEPS`).
     """
     nx, nw, npar = len(plant.states), len(layout.written), len(plant.parameters)
     ns, nq = sum(c.state_size for c in controllers), sum(len(c.parameters) for c in controllers)
@@ -215,10 +216,15 @@ def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym):
     carry_next = ca.vertcat(x_next, *[value[n] for n in layout.written], *new_states, dx, p, q)
     log = ca.vertcat(x, u, plant.output(x, u, p, d), worst)
     outputs = [carry_next, log]
-    if sym is ca.SX:  # merge the subexpressions shared by outputs, Newton iterations, Jacobians
+    if sym is ca.SX and merge:  # merge the subexpressions shared by outputs, Newton iterations, Jacobians
         outputs = ca.cse(outputs)
     return ca.Function("closed_loop_step", [carry, w], outputs), measure
 
+
+# ca.cse on the closed loop costs ~16 us of tracing per instruction and saves ~12 % of them (the
+# load-sharing bus of reproduce_load_sharing: 0.97 s for 67.7 k -> 60.6 k instructions); in the
+# virtual machine (VM_S_PER_OP) that pays from ~27 k steps on, so shorter runs skip it.
+MERGE_MIN_STEPS = 25_000
 
 # CPU seconds per instruction (compile) and per instruction and step (run), measured on the
 # closed loops of benchmarks/simulation.py (16 k and 37 k instructions; 2-core x86-64, gcc 12).
@@ -377,9 +383,9 @@ def simulate(
     layout = _layout(plant, traced, hosts, step)
     sym = ca.SX if codegen else ca.MX
     integrate = _step_integrator(plant, method, step / substeps, newton_iterations, rtol, sym)
-    step_fn, measure = _closed_loop_step(plant, traced, layout, integrate, substeps, sym)
-    traced_cpu, instructions = cpu_s() - cpu, step_fn.n_instructions() if codegen else None
     n_steps = max(1, int(round(t_end / step)))
+    step_fn, measure = _closed_loop_step(plant, traced, layout, integrate, substeps, sym, n_steps >= MERGE_MIN_STEPS)
+    traced_cpu, instructions = cpu_s() - cpu, step_fn.n_instructions() if codegen else None
     expression = step_fn.serialize() if codegen else ""  # serialised once: the cache keys of every build
     if jit is None and codegen:
         build = _choose_flags(step_fn, n_steps, expression)
@@ -422,7 +428,7 @@ def simulate(
     settings = dict(method=method, step_s=step, substeps=substeps, newton_iterations=newton_iterations,
                     jit=jit and not notes, flags=list(build or []), kernel_cached=hit, build_s=built, run_s=run,
                     instructions=instructions, trace_cpu_s=traced_cpu, compile_cpu_s=compiled, run_cpu_s=run_cpu,
-                    kernel_cpu_s=kernel_cpu, notes=notes)
+                    kernel_cpu_s=kernel_cpu, residual_max=float(np.max(logs[-1])), notes=notes)
     return SimResult(frame, events, settings, sampler.frames() if sampler else {})
 
 

@@ -78,6 +78,9 @@ class _Common(pydantic.BaseModel):
     settling_fraction: float = pydantic.Field(0.02, gt=0, lt=1, description="settling band as a fraction of the dip")
     sensitivity_factors: list[pydantic.confloat(gt=0)] = pydantic.Field(
         [0.5, 2.0], description="factors on each assumed parameter for the sensitivity table (empty: none)")
+    newton_iterations: int | None = pydantic.Field(
+        None, ge=1, le=50, description="Newton iterations per radau2 step, unrolled (compilable); unset: CasADi's "
+                                       "rootfinder to tolerance, faster on runs of a few hundred steps (no tracing)")
 
 
 # -- fig. 5.9: buck converter cascade ---------------------------------------------------
@@ -90,6 +93,9 @@ class BuckOptions(_Common):
     t_step_s: float = pydantic.Field(1e-3, gt=0)
     t_end_s: float = pydantic.Field(8e-3, gt=0, le=1, description="run length; <= 1 s (memory: 1e5 samples of 8.7 us)")
     substeps: int = pydantic.Field(4, ge=1, le=100, description="radau2 sub-steps per controller sample")
+    newton_iterations: int | None = pydantic.Field(
+        2, ge=1, le=50, description="Newton iterations per radau2 step, unrolled (unset: CasADi's rootfinder); the "
+                                    "rig is linear in its states, so 2 converge to rounding")
     fit_to_thesis: bool = pydantic.Field(
         True, description="also fit every candidate explanation (lags, ESR, sample time) to the thesis' dip")
 
@@ -112,7 +118,7 @@ def run_buck_cascade(converter: dcdc.ConverterParams, rig: rigs.BuckCascadeRig,
     controller = loops.buck_cascade_controller(converter, rig, design, v_ref, i0)
     profile = {"load_current": profiles.step(opt.t_step_s, i0, opt.load_after_a)}
     result = simulate(plant, x0, [controller], profile, opt.t_end_s, step=rig.sample_time, substeps=opt.substeps,
-                      u0={"duty": duty0, "current_reference": i0})
+                      newton_iterations=opt.newton_iterations, u0={"duty": duty0, "current_reference": i0})
     return result, design
 
 
@@ -148,7 +154,8 @@ def reproduce_buck_cascade(study: Study, ctx: RunContext) -> StudyResult:
     hw = dict(study.hardware)
     with ctx.stage("simulation"):
         result, design = run_buck_cascade(hw["converter"], hw["rig"], opt)
-    ctx.record_solver("simulate", **{k: v for k, v in result.settings.items() if k in ("method", "step_s", "substeps")})
+    ctx.record_solver("simulate", **{k: v for k, v in result.settings.items()
+                                     if k in ("method", "step_s", "substeps", "newton_iterations", "residual_max")})
     figures = _buck_figures(result, opt)
     tables = {"response": result.frame}
     if opt.sensitivity_factors:
@@ -324,7 +331,7 @@ def run_load_sharing(hw: Mapping[str, Params], opt: SharingOptions, step_a: floa
                "load_conductance": 0.0}
     x0 = {**point.states, "bus_voltage_measured": point.outputs["bus_voltage"]}
     result = simulate(plant, x0, [controller], profile, opt.t_end_s, step=rig.sample_time / opt.steps_per_sample,
-                      substeps=opt.substeps, u0=point.inputs)
+                      substeps=opt.substeps, newton_iterations=opt.newton_iterations, u0=point.inputs)
     return result, design
 
 
@@ -383,13 +390,13 @@ def large_equilibrium_error(hw: Mapping[str, Params], opt: SharingOptions) -> fl
     return opt.reference_v - point.outputs["bus_voltage"]
 
 
-def _sharing_figures(hw: Mapping[str, Params], opt: SharingOptions) -> tuple[dict, dict, do.Design]:
-    """Both steps: their figures, their records and the design."""
+def _sharing_figures(hw: Mapping[str, Params], opt: SharingOptions) -> tuple[dict, dict, do.Design, float]:
+    """Both steps: their figures, their records, the design and the largest implicit-step residual."""
     (small, design), (large, _) = (run_load_sharing(hw, opt, a) for a in (opt.small_step_a, opt.large_step_a))
     runs = {case: _with_totals(r.frame, opt.n_converters) for case, r in (("small", small), ("large", large))}
     figures = {**_small_figures(small, opt), **_large_figures(large, opt),
                "large_equilibrium_error_v": large_equilibrium_error(hw, opt)}
-    return figures, runs, design
+    return figures, runs, design, max(r.settings["residual_max"] for r in (small, large))
 
 
 SHARING_ASSUMED = (
@@ -411,9 +418,9 @@ def reproduce_load_sharing(study: Study, ctx: RunContext) -> StudyResult:
     opt: SharingOptions = study.options
     hw = dict(study.hardware)
     with ctx.stage("simulation"):
-        figures, runs, design = _sharing_figures(hw, opt)
+        figures, runs, design, residual = _sharing_figures(hw, opt)
     ctx.record_solver("simulate", method="radau2", step_s=hw["rig"].sample_time / opt.steps_per_sample,
-                      substeps=opt.substeps)
+                      substeps=opt.substeps, newton_iterations=opt.newton_iterations, residual_max=residual)
     tables = {f"response_{case}": frame for case, frame in runs.items()}
     if opt.sensitivity_factors:
         with ctx.stage("sensitivity"):
