@@ -12,7 +12,8 @@ Run: ``python -m benchmarks.simulation``. Each row names the integrator settings
 cold and warm kernel cache, JIT and optimisation level chosen by ``simulate``; medians
 of ``--repeat`` runs, wall and CPU seconds, compiler processes included), the ratio
 against the same passive mission as a per-step scipy BDF loop, and the profile of each
-case: integrator, step, step count, Newton iterations, instructions per step, kernel CPU
+case: integrator, step, step count, Newton iterations, the largest scaled step residual of the
+run, instructions per step, kernel CPU
 per step and per instruction, library size and compiler (``<case>_<key>``), and per run
 kind (cold, compile_run, warm) the CPU seconds of set-up (plant, steady state, design),
 tracing the kernel, compilation, the run and its part in the kernel, and the Python
@@ -232,6 +233,7 @@ def kernel_profile(settings: dict, folder: Path) -> dict:
     libraries = sorted(folder.glob("*.so"))
     return {"method": settings["method"], "step_s": settings["step_s"], "steps": steps,
             "substeps": settings["substeps"], "newton_iterations": settings["newton_iterations"],
+            "residual_max": settings["residual_max"],
             "instructions_per_step": settings["instructions"],
             "kernel_us_per_step": 1e6 * settings["kernel_cpu_s"] / steps,
             "kernel_ns_per_instruction": 1e9 * settings["kernel_cpu_s"] / steps / settings["instructions"],

@@ -93,7 +93,8 @@ class SimResult:
     ``instructions`` per step of the closed-loop kernel (``None`` unless compilable) and CPU seconds
     (:func:`cpu_s`) of building its expression (``trace_cpu_s``), of the cache look-up and compilation
     (``compile_cpu_s``), of the run (``run_cpu_s``) and of its part inside the compiled chunks
-    (``kernel_cpu_s``; the rest is Python and copies). ``diagnostics``: per
+    (``kernel_cpu_s``; the rest is Python and copies), and ``residual_max``, the largest scaled
+    implicit-step residual of the steps run (the convergence of a fixed Newton count). ``diagnostics``: per
     host law, a DataFrame indexed by ``time_s`` of its calls (``call_s`` wall time and
     what the law reported: status, iterations, ...).
     """
