@@ -222,9 +222,10 @@ def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym, merg
     return ca.Function("closed_loop_step", [carry, w], outputs), measure
 
 
-# ca.cse on the closed loop costs ~16 us of tracing per instruction and saves ~12 % of them (the
-# load-sharing bus of reproduce_load_sharing: 0.97 s for 67.7 k -> 60.6 k instructions); in the
-# virtual machine (VM_S_PER_OP) that pays from ~27 k steps on, so shorter runs skip it.
+# ca.cse on the closed loop costs 6-16 us of tracing per instruction and saves 8-11 % of them
+# (benchmarks/simulation.py semi-active: 0.13 s, 23.5 k -> 21.5 k; the load-sharing bus of
+# reproduce_load_sharing: 0.97 s, 67.7 k -> 60.6 k); in the virtual machine (VM_S_PER_OP) that
+# pays from 12-32 k steps on, compiled later still, so shorter runs skip it.
 MERGE_MIN_STEPS = 25_000
 
 # CPU seconds per instruction (compile) and per instruction and step (run), measured on the
