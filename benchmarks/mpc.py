@@ -30,13 +30,13 @@ import osqp
 
 from benchmarks.machine import describe, table
 from hybriddesign import presets
+from hybriddesign.control import loops
 from hybriddesign.control.mpc.ltv import LinearMPC
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
-from hybriddesign.control.mpc.objective import Objective
 from hybriddesign.control.mpc.qp import OSQP_SETTINGS, solve_cvxpy
-from hybriddesign.powertrain import topologies as T
 from hybriddesign.sim import harness
+from hybriddesign.studies.kinds import mpc as kind
 
 TARGETS_MS = {"mpc_qp": 0.5, "mpc_nl": 2.0}
 ROLES = ("engine", "generator", "rectifier", "battery", "bus")
@@ -48,11 +48,23 @@ def load_average() -> str:
     return "load average %.2f %.2f %.2f" % os.getloadavg()
 
 
-def model() -> QuasiStaticModel:
-    hardware = {r: presets.load(r, p) for r, p in zip(ROLES, PRESETS)}
-    topo = T.passive(*(hardware[r] for r in ROLES))
-    grid = Grid(np.linspace(0.0, 0.9, 10), np.linspace(300.0, 2700.0, 9), np.linspace(0.1, 1.0, 4))
-    return QuasiStaticModel.build(topo, hardware, grid, 1.0)
+def hardware() -> dict:
+    return {r: presets.load(r, p) for r, p in zip(ROLES, PRESETS)}
+
+
+def model(opt: kind.Options) -> QuasiStaticModel:
+    """The study's quasi-static model (its grid, step and compilation from ``opt``)."""
+    grid = Grid(np.linspace(0.0, 0.9, opt.share_points), np.linspace(300.0, 2700.0, opt.load_points),
+                np.linspace(0.1, 1.0, opt.soc_points))
+    return QuasiStaticModel.build(kind._topology(hardware()), hardware(), grid, opt.sample_s, opt.jit)
+
+
+def shipped(name: str, m: QuasiStaticModel, opt: kind.Options, mission: harness.Mission):
+    """The controller ``name`` exactly as the ``mpc_vs_pid`` study builds it (co-state end, tracking gain)."""
+    hw = hardware()
+    start = loops.held_point(kind._topology(hw), opt.pid_reference_v, {"load_power": mission.held_load}, opt.soc0)
+    laws, _ = kind._laws(name, hw, m, kind._objective(hw, opt), opt, mission, start)
+    return laws[-1].update
 
 
 def closed_loop(controllers: list, m: QuasiStaticModel, mission: harness.Mission, steps: int
@@ -102,19 +114,21 @@ def ms(values: np.ndarray) -> dict[str, float]:
             "max_ms": 1e3 * float(np.max(values))}
 
 
-def step_times(m: QuasiStaticModel, horizon: int, steps: int) -> list[dict]:
-    mission, objective = harness.load_mission("pulsed"), Objective(soc_value=0.3)
+def step_times(opt: kind.Options, steps: int) -> list[dict]:
+    m, mission, horizon = model(opt), harness.load_mission("pulsed"), opt.horizon
+    ipopt = NonlinearMPC(m, kind._objective(hardware(), opt), horizon, mission.forecast(), method="ipopt",
+                         end=mission.duration if opt.costate else None)
     rows = []
-    qp_peer = osqp_scaling_peer(LinearMPC(m, objective, horizon, mission.forecast()))
+    qp_peer = osqp_scaling_peer(shipped("mpc_qp", m, opt, mission))
     runs = [*zip(("mpc_qp", "OSQP scaling every update (peer of mpc_qp)"),
-                 closed_loop([LinearMPC(m, objective, horizon, mission.forecast()), qp_peer], m, mission, steps)),
-            ("mpc_nl", closed_loop([NonlinearMPC(m, objective, horizon, mission.forecast())], m, mission, steps)[0]),
-            ("ipopt (peer of mpc_nl)", closed_loop([NonlinearMPC(m, objective, horizon, mission.forecast(), method="ipopt")],
-                                                   m, mission, max(steps // 10, 5))[0])]
+                 closed_loop([shipped("mpc_qp", m, opt, mission), qp_peer], m, mission, steps)),
+            ("mpc_nl", closed_loop([shipped("mpc_nl", m, opt, mission)], m, mission, steps)[0]),
+            ("ipopt (peer of mpc_nl)", closed_loop([ipopt], m, mission, max(steps // 10, 5))[0])]
     for name, r in runs:
         wall, cpu = ms(r["wall"]), ms(r["cpu"])
         row = {"controller": name, "horizon": horizon, "states": 1, "solver": "ipopt" if "ipopt" in name else "osqp",
                **{k: round(v, 3) for k, v in wall.items()}, "cpu_median_ms": round(cpu["median_ms"], 3),
+               "cpu_p99_ms": round(cpu["p99_ms"], 3),
                "solver_median_ms": round(1e3 * float(np.median(r["solve"])), 3),
                "solver_share": round(float(np.median(r["solve"] / r["wall"])), 2),
                "iterations_median": float(np.median(r["iterations"])), "fallbacks": int(r["fallback"].sum()),
@@ -125,7 +139,7 @@ def step_times(m: QuasiStaticModel, horizon: int, steps: int) -> list[dict]:
     rows[0]["ratio_to_peer"] = round(rows[1]["median_ms"] / rows[0]["median_ms"], 2)
     rows[1]["share_difference_to_mpc_qp"] = float(np.max(np.abs(runs[0][1]["share"] - runs[1][1]["share"])))
     rows[2]["ratio_to_ipopt"] = round(rows[3]["median_ms"] / rows[2]["median_ms"], 1)
-    qp_controller = LinearMPC(m, objective, horizon, mission.forecast())
+    qp_controller = shipped("mpc_qp", m, opt, mission)
     qp_controller(60.0, {"soc": 0.9, "load_power": float(mission.load(60.0))})
     soc, load, floor = qp_controller.problem(61.0, 0.9)
     qp, _ = qp_controller.qp.build(soc, load, floor, qp_controller.plan, qp_controller.applied)
@@ -140,11 +154,9 @@ def step_times(m: QuasiStaticModel, horizon: int, steps: int) -> list[dict]:
 
 def fuel_comparison(duration: float | None) -> list[dict]:
     """The study's nominal runs: equivalent fuel of each MPC against PID, rules and DP per mission."""
-    from hybriddesign.studies.kinds import mpc as kind
     from hybriddesign.studies.registry import RunContext, Study
 
-    hardware = {r: presets.load(r, p) for r, p in zip(ROLES, PRESETS)}
-    result = kind.mpc_vs_pid(Study("bench", "mpc_vs_pid", kind.Options(robustness=[], duration_s=duration), hardware),
+    result = kind.mpc_vs_pid(Study("bench", "mpc_vs_pid", kind.Options(robustness=[], duration_s=duration), hardware()),
                              RunContext())
     rows = []
     for mission, group in result.tables["comparison"].groupby("mission"):
@@ -170,7 +182,7 @@ def main() -> None:
     args = parser.parse_args()
     print(describe())
     print(load_average())
-    results = {"step_times": step_times(model(), args.horizon, args.steps)}
+    results = {"step_times": step_times(kind.Options(horizon=args.horizon), args.steps)}
     rows = results["step_times"]
     print(table(rows, list(dict.fromkeys(k for r in rows for k in r))))
     print("ratio_to_cvxpy: cvxpy/CLARABEL on the same QP, its canonicalisation included (the check, not a controller)")

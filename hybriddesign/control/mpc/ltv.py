@@ -105,9 +105,10 @@ class LinearMPC:
         buffer.set_res(0, memoryview(out))
         return args, out, buffer, evaluate
 
-    def terminal_value(self, load: np.ndarray, path: np.ndarray) -> float:
+    def terminal_value(self, load: np.ndarray, path: np.ndarray, rate: np.ndarray | None = None) -> float:
         """The worth [kg per unit SoC] of the SoC left at the horizon's end (``load`` and the
-        plan's SoC ``path`` over the horizon).
+        plan's SoC ``path`` over the horizon; ``rate``: the fuel flow's SoC derivative along
+        them if known, as the QP's build gives it).
 
         At the mission's end it is ``soc_value``, the figure the comparison scores with.
         Earlier, a lower SoC (a lower battery voltage, so a lower bus voltage) also makes
@@ -120,10 +121,11 @@ class LinearMPC:
         remaining = self.end - self.time - m.h * self.horizon if self.end is not None else 0.0
         if remaining <= 0.0:
             return o.soc_value
-        args, out, _, evaluate = self._fuel_soc
-        args[0], args[1], args[2] = self.plan, load, path[:-1]
-        evaluate()
-        return o.soc_value - remaining * float(np.mean(out))
+        if rate is None:
+            args, rate, _, evaluate = self._fuel_soc
+            args[0], args[1], args[2] = self.plan, load, path[:-1]
+            evaluate()
+        return o.soc_value - remaining * float(np.mean(rate))
 
     def problem(self, t: float, soc: float) -> tuple[float, np.ndarray, np.ndarray]:
         """Measured SoC, the load forecast over the horizon and the SoC floors at its step ends.
@@ -146,7 +148,8 @@ class LinearMPC:
             qp, path = self.qp.build(soc, load, floor, self.plan, self.applied)
             # the terminal SoC soc_0 - sum c_j a_j valued at terminal_value, not at soc_value
             c = self.model.h * self.model.current(1.0, load) / self.model.capacity
-            qp.q[:self.horizon] += c * (self.terminal_value(load, path) - self.objective.soc_value) / FUEL_SCALE
+            terminal = self.terminal_value(load, path, self.qp.fuel_soc / self.model.h)
+            qp.q[:self.horizon] += c * (terminal - self.objective.soc_value) / FUEL_SCALE
             z, diagnostics = self.qp.solve(qp, self.warm)
             total, solve_s = total + diagnostics["iterations"], solve_s + diagnostics["solve_s"]
             if z is None:
@@ -173,7 +176,8 @@ class LinearMPC:
                             "short_forecast": self.short_forecast, "bias": self.tracking.bias}
 
     def shift(self, warm: Any) -> Any:
-        """The last solution moved one step on: the next call's warm start."""
+        """The last solution moved one step on: the next call's warm start (the QP's duals with it)."""
+        self.qp.shift()
         return shifted(warm, self.horizon)
 
     def law(self, name: str = "mpc_qp") -> HostLaw:

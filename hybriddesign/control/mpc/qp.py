@@ -89,6 +89,7 @@ class EnergyQP:
         self.settings = {**OSQP_SETTINGS, **dict(settings or {}), "scaling": 0}
         self.solver: osqp.OSQP | None = None
         self.scaled: QP | None = None
+        self.duals: np.ndarray | None = None  # the last solution's, in the QP's units (warm start with ``warm``)
         self._patterns()
         self._buffers(model.mapped(("energy_qp", objective, self.trust), horizon, self.stage))
 
@@ -158,6 +159,7 @@ class EnergyQP:
         qp.A.data[self.ga_at] = ga
         qp.A.data[self.floor_at] = c[self.lower[1]] / SOC_SCALE
         self.u_limits[:] = out[NL:2 * NL]
+        self.fuel_soc = fuel_soc
         qp.u[NL * n:(NL + 1) * n] = (soc0 - floor) / SOC_SCALE
         qp.P.data[self.diagonal_at] = (curvature + self.effort) / FUEL_SCALE
         later_fs = np.zeros(n)  # sum over k > j of the fuel's SoC derivative at k
@@ -182,10 +184,12 @@ class EnergyQP:
         else:
             self.solver.update(q=s.q, u=s.u, Px=s.P.data, Ax=s.A.data)  # l is constant
         if warm is not None:
-            self.solver.warm_start(x=warm / self.D)
+            y = None if self.duals is None else self.cost * self.duals / self.E
+            self.solver.warm_start(x=warm / self.D, y=y)
         res = self.solver.solve(raise_error=False)
         status = str(res.info.status)
         ok = status in ("solved", "solved inaccurate") and res.x is not None and np.all(np.isfinite(res.x))
+        self.duals = self.E * res.y / self.cost if ok else None
         return (self.D * res.x if ok else None), {"status": status, "success": ok, "iterations": int(res.info.iter),
                                                   "objective": float(res.info.obj_val) / self.cost,
                                                   "solve_s": float(res.info.run_time)}
@@ -197,6 +201,13 @@ class EnergyQP:
         self.P_scale = self.cost * self.D[qp.P.indices] * self.D[columns[0]]
         self.A_scale = self.E[qp.A.indices] * self.D[columns[1]]
         self.scaled = QP(qp.P.copy(), qp.q.copy(), qp.A.copy(), self.E * qp.l, qp.u.copy())
+
+    def shift(self) -> None:
+        """The last duals moved one step on, each row block's last step repeated (with the plan's shift)."""
+        if self.duals is not None:
+            n = self.n
+            limits, rest = self.duals[:NL * n].reshape(n, NL), self.duals[NL * n:].reshape(3, n)
+            limits[:-1], rest[:, :-1] = limits[1:].copy(), rest[:, 1:].copy()
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shares and slacks of a solution."""
