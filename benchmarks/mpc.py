@@ -1,10 +1,12 @@
 """Energy-management MPC: step times at a 50-step horizon and SoC-corrected fuel, against the targets.
 
-    python -m benchmarks.mpc [--steps 200] [--horizon 50] [--fuel] [--duration 1200] [--json]
+    python -m benchmarks.mpc [--steps 1140] [--horizon 50] [--fuel] [--duration 1200] [--json]
 
-(a) Step times: ``mpc_qp`` (LTV-QP, one OSQP QP per call) and ``mpc_nl`` (SQP, QPs by OSQP)
-    in closed loop on their own quasi-static model (1 s steps, the pulsed 1300/2400 W
-    mission), so the figures are the controllers' alone: wall and CPU time per call
+(a) Step times: ``mpc_qp`` (LTV-QP, one OSQP QP per call) and ``mpc_nl`` (SQP, QPs by OSQP),
+    built as the ``mpc_vs_pid`` study builds them (its default options: co-state terminal
+    value to the mission's end, offset-free tracking), in closed loop on their own
+    quasi-static model (1 s steps, the pulsed 1300/2400 W mission from 60 s to its end),
+    so the figures are the controllers' alone: wall and CPU time per call
     (median, p99, max), OSQP's own time and its median share of the call, iterations, fallbacks. Peers in the same run:
     the same NLP by ipopt (``optim.Problem``) and the same QP by cvxpy/CLARABEL; ratio of
     medians. Targets: QP median < 0.5 ms, NMPC median < 2 ms. A third peer, stepped call by
@@ -131,7 +133,8 @@ def step_times(opt: kind.Options, steps: int) -> list[dict]:
                "cpu_p99_ms": round(cpu["p99_ms"], 3),
                "solver_median_ms": round(1e3 * float(np.median(r["solve"])), 3),
                "solver_share": round(float(np.median(r["solve"] / r["wall"])), 2),
-               "iterations_median": float(np.median(r["iterations"])), "fallbacks": int(r["fallback"].sum()),
+               "iterations_median": float(np.median(r["iterations"])),
+               "iterations_p90": float(np.percentile(r["iterations"], 90)), "fallbacks": int(r["fallback"].sum()),
                "load": load_average()}
         if name in TARGETS_MS:
             row["target"] = f"median < {TARGETS_MS[name]} ms: {'met' if wall['median_ms'] < TARGETS_MS[name] else 'NOT met'}"
@@ -174,7 +177,7 @@ def fuel_comparison(duration: float | None) -> list[dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--steps", type=int, default=1140)
     parser.add_argument("--horizon", type=int, default=50)
     parser.add_argument("--fuel", action="store_true", help="also the full-plant fuel comparison (minutes)")
     parser.add_argument("--duration", type=float, default=None, help="cut the missions of --fuel to this [s]")

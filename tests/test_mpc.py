@@ -14,7 +14,7 @@ from hybriddesign.control.mpc.ltv import LinearMPC, Tracking
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
 from hybriddesign.control.mpc.objective import Objective
-from hybriddesign.control.mpc.qp import EnergyQP, solve_cvxpy
+from hybriddesign.control.mpc.qp import NL, EnergyQP, solve_cvxpy
 from hybriddesign.control.rules import PowerFollower, Schedule
 from hybriddesign.powertrain import topologies as T
 from hybriddesign.sim import harness
@@ -81,13 +81,14 @@ def hover(t):
     return np.full(t.shape, 1500.0), np.full(t.shape, 30.0)
 
 
-@pytest.mark.parametrize("forecast, soc_value", [(pulsed, 0.3), (hover, 1.0)])  # shares inside and at their bound
-def test_closed_loop_plans_do_not_move_with_the_osqp_tolerance_and_no_qp_falls_back(setup, forecast, soc_value):
+@pytest.mark.parametrize("forecast, soc_value, end", [(pulsed, 0.3, None), (hover, 1.0, None), (pulsed, 0.3, 1200.0)])
+def test_closed_loop_plans_do_not_move_with_the_osqp_tolerance_and_no_qp_falls_back(setup, forecast, soc_value, end):
+    """Shares inside and at their bound; with the co-state terminal value the optimum is flat (the study's case)."""
     _, model = setup
     shares = []
     for eps in (1e-4, 1e-7):
         law = LinearMPC(model, Objective(soc_value=soc_value), 20, forecast,
-                        settings={"eps_abs": eps, "eps_rel": eps, "max_iter": 20000})
+                        settings={"eps_abs": eps, "eps_rel": eps, "max_iter": 20000}, end=end)
         soc, applied = 0.8, []
         for t in range(15):
             load = float(forecast(t)[0])
@@ -170,6 +171,20 @@ def test_the_terminal_soc_is_worth_its_costate_to_the_missions_end(setup):
     law.time = 990.0  # the horizon reaches the mission's end
     assert law.terminal_value(load, soc) == 0.3
     assert LinearMPC(model, objective, 10, pulsed).terminal_value(load, soc) == 0.3
+    law.time = 0.0  # the QP build's fuel-SoC derivative, as the controller uses it, gives the same value
+    _, path = law.qp.build(0.8, load, np.full(10, 0.2), share, 0.3)
+    assert law.terminal_value(load, path, law.qp.fuel_soc / model.h) == pytest.approx(law.terminal_value(load, path),
+                                                                                     rel=1e-9)
+
+
+def test_the_duals_move_one_step_on_with_the_plan(setup):
+    _, model = setup
+    qp_, n = EnergyQP(model, Objective(soc_value=0.3), 4), 4
+    qp_.duals = np.arange((NL + 3) * n, dtype=float)
+    limits, rest = qp_.duals[:NL * n].reshape(n, NL).copy(), qp_.duals[NL * n:].reshape(3, n).copy()
+    qp_.shift()
+    np.testing.assert_array_equal(qp_.duals[:NL * n].reshape(n, NL), limits[[1, 2, 3, 3]])  # per step: NL rows
+    np.testing.assert_array_equal(qp_.duals[NL * n:].reshape(3, n), rest[:, [1, 2, 3, 3]])  # floor, bounds, slacks
 
 
 def _plant_share(model, setpoint, offset, load, soc):

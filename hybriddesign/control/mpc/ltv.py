@@ -169,7 +169,7 @@ class LinearMPC:
             self.plan[:] = self.qp.bounds[0]
         self.applied = float(self.plan[0])
         value = self.tracking(self.applied, signals)
-        self.plan = np.r_[self.plan[1:], self.plan[-1]]
+        self.plan = np.concatenate((self.plan[1:], self.plan[-1:]))  # np.r_ takes 5 times as long
         if self.warm is not None:
             self.warm = self.shift(self.warm)
         return [value], {**diagnostics, "fallback": int(not diagnostics["success"]), "share": self.applied,
