@@ -4,7 +4,7 @@
 
 (a) Step times: ``mpc_qp`` (LTV-QP, one OSQP QP per call) and ``mpc_nl`` (SQP, QPs by OSQP),
     built as the ``mpc_vs_pid`` study builds them (its default options: co-state terminal
-    value to the mission's end, offset-free tracking), in closed loop on their own
+    value to the mission's end, offset-free tracking: its bias stays 0 on the model), in closed loop on their own
     quasi-static model (1 s steps, the pulsed 1300/2400 W mission from 60 s to its end),
     so the figures are the controllers' alone: wall and CPU time per call
     (median, p99, max), OSQP's own time and its median share of the call, iterations, fallbacks. Peers in the same run:
@@ -12,7 +12,7 @@
     medians. Targets: QP median < 0.5 ms, NMPC median < 2 ms. A third peer, stepped call by
     call alternately with ``mpc_qp`` on the same mission: the same controller with OSQP
     re-running its own equilibration on every ``P``/``A`` update (OSQP's default scaling)
-    instead of the energy QP's scales fixed at the first QP.
+    instead of the energy QP's scales fixed at the first QP (and warm-started in ``x`` only).
 (b) ``--fuel``: the ``mpc_vs_pid`` study's five controllers on the full plant through the
     three missions; SoC-corrected fuel of each MPC against PID, rules and DP (target:
     each MPC <= PID and rules, within 2 % of DP, no limit violated).

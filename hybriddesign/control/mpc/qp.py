@@ -12,7 +12,9 @@ changes, a trust term around the plan, the slacks (linear and a small quadratic 
 Condensing removes the chain of SoC equalities, along which ADMM iterates converged
 slowly (hundreds of iterations). The sparsity pattern is fixed, so every QP after the
 first updates OSQP's ``P, A, q, u`` values in place (``l`` is constant) and warm-starts from
-the last solution. The rows' magnitudes differ by design (battery, engine and bus voltage
+the last solution, primal and dual, shifted one step (:meth:`EnergyQP.shift`): without the duals
+OSQP restarts them from the last QP's unshifted rows and, at the flat optimum of the co-state's
+terminal value, takes twice the iterations. The rows' magnitudes differ by design (battery, engine and bus voltage
 set the limits' share derivatives), so the QP is equilibrated (:func:`equilibrate`) once, on
 the first QP, and every QP is handed to OSQP in those fixed scales with OSQP's own scaling
 off: OSQP re-runs its equilibration on every ``P``/``A`` update otherwise (half its time at
