@@ -327,9 +327,11 @@ class _Builder:
             if low > -np.inf or high < np.inf:
                 self.constrain(f"leg {k} {name} bounds", ca.vec(U[i, :]) / self.u_scale[i, 0],
                                low / self.u_scale[i, 0], high / self.u_scale[i, 0])
-        for name, rows, low, high in (("altitude", X[r["z"], :], -np.inf, 0.0), ("SoC window", X[r["soc"], :], *lim.soc),
-                                      ("collocation SoC window", Xc[r["soc"], :], *lim.soc)):
-            self.constrain(f"leg {k} {name}", ca.vec(rows), low, high)
+        if moving:  # the end nodes are waypoints and hover legs stay at theirs: an altitude bound there is active
+            # at the value its equalities fix, which stalled the delivery's ground leg at ipopt's bound relaxation
+            self.constrain(f"leg {k} altitude", ca.vec(X[r["z"], 1:-1]), -np.inf, 0.0)
+        for name, rows in (("SoC window", X[r["soc"], :]), ("collocation SoC window", Xc[r["soc"], :])):
+            self.constrain(f"leg {k} {name}", ca.vec(rows), *lim.soc)
         T = prob.variable(f"t{k}", 1, t_plan, t_plan / 4 if moving else t_plan, 20 * t_plan if moving else t_plan,
                           t_plan if seed is None else seed[2]) if t_plan > 0 else ca.MX(0.0)
         d = ca.repmat(ca.DM([*self.wind, base_mass]), 1, n)
