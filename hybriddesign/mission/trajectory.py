@@ -288,6 +288,21 @@ def _leg_solutions(result: Trajectory) -> list[tuple[np.ndarray, np.ndarray, flo
     return [(x[:, a:b + 1], u[:, a:b], t) for a, b, t in zip(bounds, bounds[1:], result.durations)]
 
 
+def _stage(plant: Plant, colloc: discretise.Collocation) -> ca.Function:
+    """One interval's collocation defects, end state and bus power at its first node, as one SX Function.
+
+    Called once per interval (an unrolled map): with ``jac_penalty`` 0 the NLP's derivatives go
+    through this small function's own sparse Jacobian (and that Jacobian's) instead of forward
+    sweeps with as many directions as the NLP has colours: about half the derivative evaluation
+    time of the mapped formulation, for somewhat more construction."""
+    x0, Xc, u, p, d = (ca.SX.sym(n, *colloc.defects.size_in(i)) for i, n in enumerate(colloc.defects.name_in()))
+    defects, x_end = colloc.defects(x0, Xc, u, p, d)
+    power = plant.output(x0, u, p, d)[0]
+    cheap = {"jac_penalty": 0}
+    return ca.Function(f"{plant.name}_stage", [x0, Xc, u, p, d], ca.cse([defects, x_end, power]),
+                       {**cheap, "jacobian_options": cheap, "der_options": cheap})
+
+
 class _Builder:
     """Adds the legs of one mission to a :class:`Problem` and reads the solution back."""
 
@@ -335,8 +350,8 @@ class _Builder:
         T = prob.variable(f"t{k}", 1, t_plan, t_plan / 4 if moving else t_plan, 20 * t_plan if moving else t_plan,
                           t_plan if seed is None else seed[2]) if t_plan > 0 else ca.MX(0.0)
         d = ca.repmat(ca.DM([*self.wind, base_mass]), 1, n)
-        colloc = discretise.collocation(plant, 1.0 / n, self.degree)
-        defects, x_end = colloc.defects.map(n)(X[:, :-1], Xc, U, ca.repmat(T, 1, n), d)
+        stage = _stage(plant, discretise.collocation(plant, 1.0 / n, self.degree))
+        defects, x_end, power = stage.map(n, "unroll")(X[:, :-1], Xc, U, ca.repmat(T, 1, n), d)
         self.constrain(f"leg {k} dynamics", ca.vec(defects / ca.repmat(ca.DM(self.x_scale), self.degree, n)))
         self.constrain(f"leg {k} continuity", ca.vec((x_end - X[:, 1:]) / ca.DM(self.x_scale)))
         if self.previous is None:
@@ -359,7 +374,6 @@ class _Builder:
         for where, states, inputs in points:
             self.constrain(f"leg {k} {where}tilt", ca.vec(self.model.tilt_cosine(states, inputs)),
                            math.cos(lim.max_tilt), np.inf)
-        power = plant.output.map(n)(X[:, :-1], U, ca.repmat(T, 1, n), d)[0, :]
         battery = (power - U[-1, :]) / lim.battery_power
         self.constrain(f"leg {k} battery power", ca.vec(battery), -lim.charge_power / lim.battery_power, 1.0)
         self.legs.append((X, U, T, n, base_mass))
