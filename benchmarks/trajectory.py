@@ -11,7 +11,10 @@
     also for minimum time (plus 0.1 fuel, SoC down to 0.4, as ``trajectory_dash``), with
     :data:`hybriddesign.mission.trajectory.SOLVER_OPTIONS` (ipopt, mumps). Wall time of
     ``Problem.solve`` (solver construction included), of the whole ``optimise`` and its CPU
-    time (the rigid body's include the point-mass solve it starts from), iterations, NLP size. The peer, in the same run: a planar quadrotor (x, z, pitch; two rotor thrusts)
+    time (the rigid body's include the point-mass solve it starts from), iterations, NLP size: the first
+    solve, building the NLP. Then ``resolve_*``: the built :class:`~hybriddesign.mission.trajectory.MissionSolver`
+    solved again for a take-off mass 0.5 kg lighter (a parameter: no new graph, derivatives or solver; same initial
+    guess), wall time of ``Problem.solve``, CPU time, iterations, status. The peer, in the same run: a planar quadrotor (x, z, pitch; two rotor thrusts)
     minimum-energy transfer of 10 m in 5 s, hover to hover, in plain CasADi Opti + ipopt
     (defaults; RK4 multiple shooting, the step an SX Function mapped over the intervals) at 100
     and 400 intervals; ``ratio`` is our wall time over the peer's at the same node count.
@@ -91,6 +94,7 @@ def flight_rows(v: fl.Vehicle) -> list[dict]:
 
 CASES = (("point_mass", 100, 3, "fuel"), ("point_mass", 100, 2, "fuel"), ("point_mass", 100, 1, "fuel"),
          ("point_mass", 400, 3, "fuel"), ("rigid_body", 100, 3, "fuel"), ("rigid_body", 100, 3, "time"))
+RESOLVE_LIGHTER = 0.5  # kg off the take-off mass for the re-solve of the built NLP
 OBJECTIVES = {"fuel": ({"fuel": 1.0}, tr.Limits()), "time": ({"time": 1.0, "fuel": 0.1}, tr.Limits(soc_final=0.4))}
 
 
@@ -99,13 +103,19 @@ def ocp_rows(v: fl.Vehicle, battery) -> list[dict]:
     for model, nodes, degree, goal in CASES:
         objective, limits = OBJECTIVES[goal]
         wall, cpu = time.perf_counter(), time.process_time()
-        result = tr.optimise(v, battery, mission, objective, limits, nodes=nodes, degree=degree, model=model)
+        solver = tr.MissionSolver(v, battery, mission, objective, limits, nodes=nodes, degree=degree, model=model)
+        result = solver.solve()
         wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        again_cpu = time.process_time()
+        again = solver.solve(mass=v.airframe.mass - RESOLVE_LIGHTER)
+        again_cpu = time.process_time() - again_cpu
         rows.append({"case": f"(b) {model} OCP, min {goal}", "nodes": nodes,
                      "method": f"ipopt (mumps), Radau degree {degree}", "variables": result.size[0],
                      "constraints": result.size[1], "solve_s": result.solve_s, "optimise_s": wall, "optimise_cpu_s": cpu,
                      "iterations": result.iterations, "status": result.status,
-                     "fuel_g": result.states["fuel"][-1] * 1e3, "duration_s": float(result.time[-1])})
+                     "fuel_g": result.states["fuel"][-1] * 1e3, "duration_s": float(result.time[-1]),
+                     "resolve_s": again.solve_s, "resolve_cpu_s": again_cpu, "resolve_iterations": again.iterations,
+                     "resolve_status": again.status})
     return rows
 
 
@@ -159,10 +169,11 @@ def main() -> None:
     print(describe())
     print(table(flight_rows(v), ["case", "method", "build_s", "run_s", "rhs_calls", "ratio", "max_diff_m"]))
     print("ratio: scipy wall time / casadi wall time; max_diff_m: largest position difference to the RK4 run")
-    numbers = ("solve_s", "optimise_s", "optimise_cpu_s", "ratio", "fuel_g", "duration_s")
+    numbers = ("solve_s", "optimise_s", "optimise_cpu_s", "resolve_s", "resolve_cpu_s", "ratio", "fuel_g", "duration_s")
     shown = [{**r, **{k: f"{r[k]:.2f}" for k in numbers if k in r}} for r in ocp]
     print(table(shown, ["case", "nodes", "method", "variables", "constraints", "solve_s", "optimise_s", "optimise_cpu_s",
-                        "iterations", "status", "ratio", "fuel_g", "duration_s"]))
+                        "iterations", "status", "resolve_s", "resolve_cpu_s", "resolve_iterations", "ratio", "fuel_g",
+                        "duration_s"]))
     print(f"solver options: {tr.SOLVER_OPTIONS}; ratio: wall time / the peer's at the same nodes; "
           f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print("targets of the missions issue: point mass at 100 nodes under 0.3 s, rigid body at 100 nodes under 3 s")

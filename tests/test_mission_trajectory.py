@@ -1,6 +1,8 @@
 """Trajectory optimisation with the power unit: best-range speed, power split bounds, infeasible missions."""
 
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -155,3 +157,19 @@ def test_rigid_body_minimum_time_converges_from_the_point_mass_solution():
     assert rigid.iterations < 200
     # the attitude within an interval shapes the thrust finer than the point mass's held vector: close, not above
     assert rigid.time[-1] == pytest.approx(point.time[-1], rel=0.03)
+
+
+def test_a_re_solve_of_the_built_nlp_matches_a_fresh_build():
+    # take-off mass, steady wind and initial SoC are parameters of the built NLP: solving it again for other values
+    # must give the optimum a new build for those values gives
+    solver = tr.MissionSolver(VEHICLE, BATTERY, sg.load("dash"), {"fuel": 1.0}, nodes=20)
+    assert solver.solve().success
+    lighter = replace(VEHICLE, airframe=VEHICLE.airframe.replace(mass=VEHICLE.airframe.mass - 0.5))
+    mission = sg.load("dash")
+    mission = replace(mission, wind=replace(mission.wind, steady=(1.0, 2.0, 0.0)))
+    again = solver.solve(mass=lighter.airframe.mass, wind=(1.0, 2.0, 0.0), soc0=0.85)
+    fresh = tr.optimise(lighter, BATTERY, mission, {"fuel": 1.0}, nodes=20, soc0=0.85)
+    assert again.success and fresh.success, (again.status, fresh.status)
+    assert again.states["fuel"][-1] == pytest.approx(fresh.states["fuel"][-1], rel=1e-6)
+    assert again.states["soc"][0] == pytest.approx(0.85)
+    assert again.states["fuel"][-1] < 0.035792319049876085  # lighter: less fuel than the pinned 20-node dash

@@ -228,31 +228,58 @@ def optimise(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, obje
     :data:`SHORTFALL_ITERATIONS` (unless ``options`` say otherwise). ``guess``: a point-mass solution of the
     same mission and nodes to start from instead of the trapezoidal plan; the rigid body solves the point mass
     first for it (its attitude and rotor speeds from the thrust vector, its leg durations), which its
-    minimum-time missions need."""
-    unknown = sorted(set(objective) - set(OBJECTIVES))
-    if unknown or not objective:
-        raise ValueError(f"objective {dict(objective)}: expected weights for some of {', '.join(OBJECTIVES)}")
-    legs = sg.plan(mission, 0.01)
-    reach = max(10.0, max(float(np.max(np.abs(e))) for _, _, e, _ in legs))
-    flight_model = _model(model, v, battery, reach, limits)
-    if model == "rigid_body" and guess is None:
-        guess = optimise(v, battery, mission, objective, limits, nodes, soc0, hover_nodes, options, degree)
-    planned = [n * 0.01 for *_, n in legs]
-    moving = [float(np.linalg.norm(e - s)) > 0 for _, s, e, _ in legs]
-    total_moving = sum(t for t, m in zip(planned, moving) if m) or 1.0
-    counts = [max(4, round(nodes * t / total_moving)) if m else hover_nodes for t, m in zip(planned, moving)]
-    shortfall = power_shortfall(v, battery, mission, limits, soc0)
-    capped = {"ipopt.max_iter": SHORTFALL_ITERATIONS} if shortfall else {}
-    prob = Problem(options={**SOLVER_OPTIONS, **capped, **dict(options or {})})
-    builder = _Builder(prob, flight_model, v, limits, mission, soc0, degree)
-    seeds = _leg_solutions(guess) if guess is not None and guess.success else [None] * len(legs)
-    base = v.airframe.mass
-    for (segment, start, end, _), n, t_plan, move, seed in zip(legs, counts, planned, moving, seeds):
-        base += segment.mass_change
-        builder.leg(segment, start, end, n, t_plan, move, base, seed)
-    builder.finish(objective)
-    result = builder.solve()
-    return result if result.success else replace(result, shortfall=shortfall)
+    minimum-time missions need. Repeated solves of one mission shape: :class:`MissionSolver`."""
+    return MissionSolver(v, battery, mission, objective, limits, nodes, soc0, hover_nodes, options, degree, model,
+                         guess).solve()
+
+
+class MissionSolver:
+    """The NLP of one mission (arguments as :func:`optimise`) built once, its take-off mass, steady wind and initial
+    SoC parameters: :meth:`solve` for other values reuses the graph, derivatives and solver; only the solve is new
+    (from the same initial guess, not warm-started)."""
+
+    def __init__(self, v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, objective: Mapping[str, float],
+                 limits: Limits = Limits(), nodes: int = 100, soc0: float = 0.8, hover_nodes: int = 4,
+                 options: Mapping | None = None, degree: int = 3, model: str = "point_mass",
+                 guess: Trajectory | None = None) -> None:
+        unknown = sorted(set(objective) - set(OBJECTIVES))
+        if unknown or not objective:
+            raise ValueError(f"objective {dict(objective)}: expected weights for some of {', '.join(OBJECTIVES)}")
+        legs = sg.plan(mission, 0.01)
+        reach = max(10.0, max(float(np.max(np.abs(e))) for _, _, e, _ in legs))
+        flight_model = _model(model, v, battery, reach, limits)
+        if model == "rigid_body" and guess is None:
+            guess = optimise(v, battery, mission, objective, limits, nodes, soc0, hover_nodes, options, degree)
+        planned = [n * 0.01 for *_, n in legs]
+        moving = [float(np.linalg.norm(e - s)) > 0 for _, s, e, _ in legs]
+        total_moving = sum(t for t, m in zip(planned, moving) if m) or 1.0
+        counts = [max(4, round(nodes * t / total_moving)) if m else hover_nodes for t, m in zip(planned, moving)]
+        self.v, self.battery, self.mission, self.limits, self.options = v, battery, mission, limits, dict(options or {})
+        self.prob = Problem(options=self._options(v.airframe.mass, soc0))
+        self.builder = _Builder(self.prob, flight_model, v, limits, mission, soc0, degree)
+        seeds = _leg_solutions(guess) if guess is not None and guess.success else [None] * len(legs)
+        payload = 0.0
+        for (segment, start, end, _), n, t_plan, move, seed in zip(legs, counts, planned, moving, seeds):
+            payload += segment.mass_change
+            self.builder.leg(segment, start, end, n, t_plan, move, payload, seed)
+        self.builder.finish(objective)
+        self.values = {"mass": v.airframe.mass, "wind": tuple(mission.wind.steady), "soc0": soc0}
+
+    def _options(self, mass: float, soc0: float) -> dict:
+        self.shortfall = power_shortfall(replace(self.v, airframe=self.v.airframe.replace(mass=mass)), self.battery,
+                                         self.mission, self.limits, soc0)
+        capped = {"ipopt.max_iter": SHORTFALL_ITERATIONS} if self.shortfall else {}
+        return {**SOLVER_OPTIONS, **capped, **self.options}
+
+    def solve(self, mass: float | None = None, wind: tuple[float, float, float] | None = None,
+              soc0: float | None = None) -> Trajectory:
+        """Solve for the take-off ``mass`` (kg), steady ``wind`` (NED, m/s) and ``soc0`` (None: as before)."""
+        given = {"mass": mass, "wind": None if wind is None else tuple(wind), "soc0": soc0}
+        self.values.update({k: value for k, value in given.items() if value is not None})
+        self.prob.options.update(self._options(self.values["mass"], self.values["soc0"]))
+        self.prob.set("mission", [*self.values["wind"], self.values["mass"], self.values["soc0"]])
+        result = self.builder.solve()
+        return result if result.success else replace(result, shortfall=self.shortfall)
 
 
 def power_shortfall(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, limits: Limits = Limits(),
@@ -309,8 +336,8 @@ class _Builder:
     def __init__(self, prob, model: _Model, v, limits, mission, soc0, degree):
         self.prob, self.model, self.plant, self.v, self.limits = prob, model, model.plant, v, limits
         self.degree, self.row = degree, {s: i for i, s in enumerate(model.plant.states)}
-        self.wind = np.asarray(mission.wind.steady, float)
-        self.soc0, self.accel = soc0, mission.accel
+        self.soc0, self.accel = soc0, mission.accel  # soc0 and the take-off mass of the guess; the NLP's in data
+        self.data = prob.parameter("mission", [*mission.wind.steady, v.airframe.mass, soc0])  # wind, mass, SoC
         self.groups: list[tuple[str, ca.MX, float, float]] = []
         self.legs: list[tuple[ca.MX, ca.MX, ca.MX, int, float]] = []
         self.hover = float(fl.thrust_power(v, v.airframe.mass * GRAVITY))
@@ -327,11 +354,12 @@ class _Builder:
             self.prob.subject_to(expr <= upper)
         self.groups.append((name, expr, lower, upper))
 
-    def leg(self, segment, start, end, n, t_plan, moving, base_mass, seed=None):
-        """Add one leg; ``seed`` (point-mass states, inputs, duration) replaces the plan as its initial guess."""
+    def leg(self, segment, start, end, n, t_plan, moving, payload, seed=None):
+        """Add one leg carrying ``payload`` (kg over the take-off mass); ``seed`` (point-mass states, inputs,
+        duration) replaces the plan as its initial guess."""
         prob, plant, lim, k, r = self.prob, self.plant, self.limits, len(self.legs), self.row
         if seed is None:
-            guess = self._guess(segment, start, t_plan, n, base_mass)
+            guess = self._guess(segment, start, t_plan, n, self.v.airframe.mass + payload)
         else:
             guess = self.model.from_point_mass(*seed[:2])
         X = prob.variable(f"x{k}", (len(plant.states), n + 1), self.x_scale, init=guess[0])
@@ -349,15 +377,14 @@ class _Builder:
             self.constrain(f"leg {k} {name}", ca.vec(rows), *lim.soc)
         T = prob.variable(f"t{k}", 1, t_plan, t_plan / 4 if moving else t_plan, 20 * t_plan if moving else t_plan,
                           t_plan if seed is None else seed[2]) if t_plan > 0 else ca.MX(0.0)
-        d = ca.repmat(ca.DM([*self.wind, base_mass]), 1, n)
+        d = ca.repmat(ca.vertcat(self.data[0:3], self.data[3] + payload), 1, n)
         stage = _stage(plant, discretise.collocation(plant, 1.0 / n, self.degree))
         defects, x_end, power = stage.map(n, "unroll")(X[:, :-1], Xc, U, ca.repmat(T, 1, n), d)
         self.constrain(f"leg {k} dynamics", ca.vec(defects / ca.repmat(ca.DM(self.x_scale), self.degree, n)))
         self.constrain(f"leg {k} continuity", ca.vec((x_end - X[:, 1:]) / ca.DM(self.x_scale)))
         if self.previous is None:
-            initial = np.zeros(len(plant.states))
-            initial[r["soc"]] = self.soc0
-            self.constrain("initial state", (X[:, 0] - ca.DM(initial)) / ca.DM(self.x_scale))
+            initial = ca.vertcat(*[self.data[4] if i == r["soc"] else 0.0 for i in range(len(plant.states))])
+            self.constrain("initial state", (X[:, 0] - initial) / ca.DM(self.x_scale))
         else:
             self.constrain(f"leg {k} joins leg {k - 1}", (X[:, 0] - self.previous) / ca.DM(self.x_scale))
         self.constrain(f"leg {k} waypoint", (X[0:3, -1] - ca.DM(end)) / ca.DM(self.x_scale[0:3]))
@@ -366,7 +393,7 @@ class _Builder:
         speed2 = ca.sum1(X[3:6, :] ** 2)
         self.constrain(f"leg {k} speed", ca.vec(speed2) / lim.max_speed**2, -np.inf, 1.0)
         self.constrain(f"leg {k} climb rate", ca.vec(X[r["vz"], :]) / lim.max_climb, -1.0, 1.0)
-        max_thrust = lim.thrust_to_weight * self.v.airframe.mass * GRAVITY
+        max_thrust = lim.thrust_to_weight * self.data[3] * GRAVITY
         self.constrain(f"leg {k} thrust", ca.vec(self.model.thrust(X[:, :-1], U)) / max_thrust, -np.inf, 1.0)
         points = [("", X[:, :-1], U)]
         if self.model.attitude_states:  # the attitude moves inside an interval: hold the tilt there too
@@ -376,7 +403,7 @@ class _Builder:
                            math.cos(lim.max_tilt), np.inf)
         battery = (power - U[-1, :]) / lim.battery_power
         self.constrain(f"leg {k} battery power", ca.vec(battery), -lim.charge_power / lim.battery_power, 1.0)
-        self.legs.append((X, U, T, n, base_mass))
+        self.legs.append((X, U, T, n, payload))
         self.plan_time += t_plan
         self.previous = X[:, -1]
 
@@ -393,7 +420,7 @@ class _Builder:
     def finish(self, objective):
         X_end, r = self.legs[-1][0][:, -1], self.row
         self.constrain("terminal speed", X_end[3:6])
-        soc_final = self.soc0 if self.limits.soc_final is None else self.limits.soc_final
+        soc_final = self.data[4] if self.limits.soc_final is None else self.limits.soc_final
         self.constrain("final SoC", X_end[r["soc"]] - soc_final, 0.0, np.inf)
         duration = sum(leg[2] for leg in self.legs)
         scales = {"fuel": float(self.v.fuel_flow(self.hover)) * self.plan_time, "energy": self.hover * self.plan_time,
@@ -413,7 +440,8 @@ class _Builder:
             value = np.asarray(source.value(expr), float).ravel()
             violations[name] = max(violations.get(name, 0.0), float(np.max(np.maximum(lo - value, value - hi), initial=0.0)))
         times, states, inputs, rates, power, durations, starts, t0 = [], [], [], [], [], [], [], 0.0
-        for k, (_, _, T, n, base_mass) in enumerate(self.legs):
+        data = np.asarray(self.prob.opti.value(self.data), float).ravel()
+        for k, (_, _, T, n, payload) in enumerate(self.legs):
             duration = float(np.ravel(sol[f"t{k}"])[0]) if f"t{k}" in sol.values else 0.0
             last = k == len(self.legs) - 1
             starts.append(sum(len(t) for t in times))
@@ -421,7 +449,7 @@ class _Builder:
             x, u = sol[f"x{k}"][:, :n + last], sol[f"u{k}"]
             u = np.column_stack([u, u[:, -1]]) if last else u
             states.append(x), inputs.append(u)
-            d = np.tile([[*self.wind, base_mass]], (x.shape[1], 1)).T
+            d = np.tile([[*data[0:3], data[3] + payload]], (x.shape[1], 1)).T
             rates.append(np.asarray(self.plant.rhs.map(x.shape[1])(x, u, 1.0, d)))
             power.append(np.asarray(self.plant.output.map(x.shape[1])(x, u, 1.0, d))[0])
             durations.append(duration)
