@@ -173,3 +173,14 @@ def test_a_re_solve_of_the_built_nlp_matches_a_fresh_build():
     assert again.states["fuel"][-1] == pytest.approx(fresh.states["fuel"][-1], rel=1e-6)
     assert again.states["soc"][0] == pytest.approx(0.85)
     assert again.states["fuel"][-1] < 0.035792319049876085  # lighter: less fuel than the pinned 20-node dash
+
+
+def test_the_mission_kind_runs_end_to_end_and_reports_a_flyable_mission():
+    from hybriddesign.studies.kinds import mission as kind
+    from hybriddesign.studies.registry import RunContext, Study
+
+    hardware = {role: presets.load(*name.split("/")) for role, name in kind.HARDWARE.items()}
+    opt = kind.MissionOptions(mission="dash", objective={"time": 1.0, "fuel": 0.1}, nodes=20, soc_final=0.4)
+    m = kind.mission(Study("t", "mission", opt, hardware), RunContext()).metrics
+    assert m["converged"] == 1 and m["cannot_fly"] == ""
+    assert m["tracking_error_max_m"] < 2.0 and m["fuel_saving_vs_constant_speed_pct"] > 0.0
