@@ -49,7 +49,7 @@ OBJECTIVES = ("fuel", "energy", "time")
 MODELS = ("point_mass", "rigid_body")
 # The rigid body's objective adds this weight times the mean squared body rate, (rad/s)^2, at the nodes. Without it
 # the minimum-time dash (100 nodes) leaves the attitude motion between the tilt limits nearly free: ipopt regularised
-# an indefinite Hessian every iteration and had not converged after 1000 (74.91 s); with it, 70 iterations, 75.43 s.
+# an indefinite Hessian every iteration and had not converged after 1000 (74.91 s); with it, 53 iterations (8.3 s CPU).
 RATE_WEIGHT = 0.05
 # Iterations allowed when :func:`power_shortfall` finds the mission beyond the power unit (it may still be flown on
 # the fuel burnt off); the solver's last point is then the answer's best point.
