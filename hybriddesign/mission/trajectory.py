@@ -32,6 +32,7 @@ from scipy import interpolate
 
 from hybriddesign.mission import flight as fl
 from hybriddesign.mission import segments as sg
+from hybriddesign.mission.limits import Limits, power_shortfall
 from hybriddesign.models import airframe as af
 from hybriddesign.models import battery as bt
 from hybriddesign.models import propulsor as pr
@@ -48,7 +49,7 @@ OBJECTIVES = ("fuel", "energy", "time")
 MODELS = ("point_mass", "rigid_body")
 # The rigid body's objective adds this weight times the mean squared body rate, (rad/s)^2, at the nodes. Without it
 # the minimum-time dash (100 nodes) leaves the attitude motion between the tilt limits nearly free: ipopt regularised
-# an indefinite Hessian every iteration and had not converged after 1000 (74.91 s); with it, 70 iterations, 75.43 s.
+# an indefinite Hessian every iteration and had not converged after 1000 (74.91 s); with it, 53 iterations (8.3 s CPU).
 RATE_WEIGHT = 0.05
 # Iterations allowed when :func:`power_shortfall` finds the mission beyond the power unit (it may still be flown on
 # the fuel burnt off); the solver's last point is then the answer's best point.
@@ -56,33 +57,6 @@ SHORTFALL_ITERATIONS = 100
 # Adaptive barrier update and bounds passed to ipopt as bounds: about a third of the iterations of
 # the defaults on these missions (28 against 78 on the dash at 100 nodes).
 SOLVER_OPTIONS = {"ipopt.max_iter": 1000, "ipopt.mu_strategy": "adaptive", "detect_simple_bounds": True}
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Constraints: ``max_speed``, ``max_climb`` (vertical speed, m/s), ``max_tilt`` (rad),
-    ``thrust_to_weight`` (of the take-off weight), ``generator_power`` (continuous, W),
-    ``battery_power`` and ``charge_power`` (W), ``soc`` window, ``soc_final`` (SoC at the end
-    at least; None: the initial SoC, charge-sustaining)."""
-
-    max_speed: float = 20.0
-    max_climb: float = 3.0
-    max_tilt: float = math.radians(30.0)
-    thrust_to_weight: float = 2.0
-    generator_power: float = 1200.0
-    battery_power: float = 2000.0
-    charge_power: float = 500.0
-    soc: tuple[float, float] = (0.2, 0.95)
-    soc_final: float | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("max_speed", "max_climb", "max_tilt", "generator_power", "battery_power"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"limits.{name} = {getattr(self, name)!r}: expected > 0")
-        if not 0 <= self.soc[0] < self.soc[1] <= 1:
-            raise ValueError(f"limits.soc = {self.soc!r}: expected (low, high) with 0 <= low < high <= 1")
-        if self.soc_final is not None and not self.soc[0] <= self.soc_final <= self.soc[1]:
-            raise ValueError(f"limits.soc_final = {self.soc_final!r}: expected inside the SoC window {self.soc}")
 
 
 def _normalised_plant(name, states, inputs, v, battery, motion) -> Plant:
@@ -228,56 +202,58 @@ def optimise(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, obje
     :data:`SHORTFALL_ITERATIONS` (unless ``options`` say otherwise). ``guess``: a point-mass solution of the
     same mission and nodes to start from instead of the trapezoidal plan; the rigid body solves the point mass
     first for it (its attitude and rotor speeds from the thrust vector, its leg durations), which its
-    minimum-time missions need."""
-    unknown = sorted(set(objective) - set(OBJECTIVES))
-    if unknown or not objective:
-        raise ValueError(f"objective {dict(objective)}: expected weights for some of {', '.join(OBJECTIVES)}")
-    legs = sg.plan(mission, 0.01)
-    reach = max(10.0, max(float(np.max(np.abs(e))) for _, _, e, _ in legs))
-    flight_model = _model(model, v, battery, reach, limits)
-    if model == "rigid_body" and guess is None:
-        guess = optimise(v, battery, mission, objective, limits, nodes, soc0, hover_nodes, options, degree)
-    planned = [n * 0.01 for *_, n in legs]
-    moving = [float(np.linalg.norm(e - s)) > 0 for _, s, e, _ in legs]
-    total_moving = sum(t for t, m in zip(planned, moving) if m) or 1.0
-    counts = [max(4, round(nodes * t / total_moving)) if m else hover_nodes for t, m in zip(planned, moving)]
-    shortfall = power_shortfall(v, battery, mission, limits, soc0)
-    capped = {"ipopt.max_iter": SHORTFALL_ITERATIONS} if shortfall else {}
-    prob = Problem(options={**SOLVER_OPTIONS, **capped, **dict(options or {})})
-    builder = _Builder(prob, flight_model, v, limits, mission, soc0, degree)
-    seeds = _leg_solutions(guess) if guess is not None and guess.success else [None] * len(legs)
-    base = v.airframe.mass
-    for (segment, start, end, _), n, t_plan, move, seed in zip(legs, counts, planned, moving, seeds):
-        base += segment.mass_change
-        builder.leg(segment, start, end, n, t_plan, move, base, seed)
-    builder.finish(objective)
-    result = builder.solve()
-    return result if result.success else replace(result, shortfall=shortfall)
+    minimum-time missions need. Repeated solves of one mission shape: :class:`MissionSolver`."""
+    return MissionSolver(v, battery, mission, objective, limits, nodes, soc0, hover_nodes, options, degree, model,
+                         guess).solve()
 
 
-def power_shortfall(v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, limits: Limits = Limits(),
-                    soc0: float = 0.8) -> str:
-    """Why the power unit cannot fly ``mission``, or ``""``: hover and level flight draw at least the hover power
-    of the leg's mass (thrust at least the weight, eq. 2.12; drive power rising with thrust, eq. 3.133-3.135), so
-    with the generator below it the battery must deliver the difference over the hover legs and the level legs at
-    ``max_speed``; more than the SoC window from ``soc0`` down to the final SoC holds (or a difference above the
-    battery's power limit) cannot be flown. The hover power is taken at the leg's take-off mass: the fuel burnt
-    lightens it by a few per cent, so a mission at the margin is left to the solver."""
-    generator, need, worst, mass = limits.generator_power, 0.0, 0.0, v.airframe.mass
-    for segment, start, end, steps in sg.plan(mission, 0.01):
-        mass += segment.mass_change
-        hover = float(fl.thrust_power(v, mass * GRAVITY))
-        worst = max(worst, hover)
-        moving = float(np.linalg.norm(end - start))
-        if start[2] == end[2] and hover > generator:
-            need += (hover - generator) * (moving / limits.max_speed if moving else steps * 0.01)
-    floor = max(limits.soc[0], soc0 if limits.soc_final is None else limits.soc_final)
-    allowed = max(0.0, soc0 - floor) * bt.energy(battery)
-    if worst <= generator or (need <= allowed and worst - generator <= limits.battery_power):
-        return ""
-    return (f"generator {generator:.0f} W below hover {worst:.0f} W: hover and level flight need about "
-            f"{need / 3600:.1f} Wh from the battery (SoC window {soc0:g} -> {floor:g} allows {allowed / 3600:.1f} Wh, "
-            f"battery power limit {limits.battery_power:.0f} W)")
+class MissionSolver:
+    """The NLP of one mission (arguments as :func:`optimise`) built once, its take-off mass, steady wind and initial
+    SoC parameters: :meth:`solve` for other values reuses the graph, derivatives and solver; only the solve is new
+    (from the same initial guess, not warm-started)."""
+
+    def __init__(self, v: fl.Vehicle, battery: bt.BatteryParams, mission: sg.Mission, objective: Mapping[str, float],
+                 limits: Limits = Limits(), nodes: int = 100, soc0: float = 0.8, hover_nodes: int = 4,
+                 options: Mapping | None = None, degree: int = 3, model: str = "point_mass",
+                 guess: Trajectory | None = None) -> None:
+        unknown = sorted(set(objective) - set(OBJECTIVES))
+        if unknown or not objective:
+            raise ValueError(f"objective {dict(objective)}: expected weights for some of {', '.join(OBJECTIVES)}")
+        legs = sg.plan(mission, 0.01)
+        reach = max(10.0, max(float(np.max(np.abs(e))) for _, _, e, _ in legs))
+        flight_model = _model(model, v, battery, reach, limits)
+        if model == "rigid_body" and guess is None:
+            guess = optimise(v, battery, mission, objective, limits, nodes, soc0, hover_nodes, options, degree)
+        planned = [n * 0.01 for *_, n in legs]
+        moving = [float(np.linalg.norm(e - s)) > 0 for _, s, e, _ in legs]
+        total_moving = sum(t for t, m in zip(planned, moving) if m) or 1.0
+        counts = [max(4, round(nodes * t / total_moving)) if m else hover_nodes for t, m in zip(planned, moving)]
+        self.v, self.battery, self.mission, self.limits, self.options = v, battery, mission, limits, dict(options or {})
+        self.prob = Problem(options=self._options(v.airframe.mass, soc0))
+        self.builder = _Builder(self.prob, flight_model, v, limits, mission, soc0, degree)
+        seeds = _leg_solutions(guess) if guess is not None and guess.success else [None] * len(legs)
+        payload = 0.0
+        for (segment, start, end, _), n, t_plan, move, seed in zip(legs, counts, planned, moving, seeds):
+            payload += segment.mass_change
+            self.builder.leg(segment, start, end, n, t_plan, move, payload, seed)
+        self.builder.finish(objective)
+        self.values = {"mass": v.airframe.mass, "wind": tuple(mission.wind.steady), "soc0": soc0}
+
+    def _options(self, mass: float, soc0: float) -> dict:
+        self.shortfall = power_shortfall(replace(self.v, airframe=self.v.airframe.replace(mass=mass)), self.battery,
+                                         self.mission, self.limits, soc0)
+        capped = {"ipopt.max_iter": SHORTFALL_ITERATIONS} if self.shortfall else {}
+        return {**SOLVER_OPTIONS, **capped, **self.options}
+
+    def solve(self, mass: float | None = None, wind: tuple[float, float, float] | None = None,
+              soc0: float | None = None) -> Trajectory:
+        """Solve for the take-off ``mass`` (kg), steady ``wind`` (NED, m/s) and ``soc0`` (None: as before)."""
+        given = {"mass": mass, "wind": None if wind is None else tuple(wind), "soc0": soc0}
+        self.values.update({k: value for k, value in given.items() if value is not None})
+        self.prob.options.update(self._options(self.values["mass"], self.values["soc0"]))
+        self.prob.set("mission", [*self.values["wind"], self.values["mass"], self.values["soc0"]])
+        result = self.builder.solve()
+        return result if result.success else replace(result, shortfall=self.shortfall)
 
 
 def _leg_solutions(result: Trajectory) -> list[tuple[np.ndarray, np.ndarray, float]]:
@@ -288,14 +264,29 @@ def _leg_solutions(result: Trajectory) -> list[tuple[np.ndarray, np.ndarray, flo
     return [(x[:, a:b + 1], u[:, a:b], t) for a, b, t in zip(bounds, bounds[1:], result.durations)]
 
 
+def _stage(plant: Plant, colloc: discretise.Collocation) -> ca.Function:
+    """One interval's collocation defects, end state and bus power at its first node, as one SX Function.
+
+    Called once per interval (an unrolled map): with ``jac_penalty`` 0 the NLP's derivatives go
+    through this small function's own sparse Jacobian (and that Jacobian's) instead of forward
+    sweeps with as many directions as the NLP has colours: about half the derivative evaluation
+    time of the mapped formulation, for somewhat more construction."""
+    x0, Xc, u, p, d = (ca.SX.sym(n, *colloc.defects.size_in(i)) for i, n in enumerate(colloc.defects.name_in()))
+    defects, x_end = colloc.defects(x0, Xc, u, p, d)
+    power = plant.output(x0, u, p, d)[0]
+    cheap = {"jac_penalty": 0}
+    return ca.Function(f"{plant.name}_stage", [x0, Xc, u, p, d], ca.cse([defects, x_end, power]),
+                       {**cheap, "jacobian_options": cheap, "der_options": cheap})
+
+
 class _Builder:
     """Adds the legs of one mission to a :class:`Problem` and reads the solution back."""
 
     def __init__(self, prob, model: _Model, v, limits, mission, soc0, degree):
         self.prob, self.model, self.plant, self.v, self.limits = prob, model, model.plant, v, limits
         self.degree, self.row = degree, {s: i for i, s in enumerate(model.plant.states)}
-        self.wind = np.asarray(mission.wind.steady, float)
-        self.soc0, self.accel = soc0, mission.accel
+        self.soc0, self.accel = soc0, mission.accel  # soc0 and the take-off mass of the guess; the NLP's in data
+        self.data = prob.parameter("mission", [*mission.wind.steady, v.airframe.mass, soc0])  # wind, mass, SoC
         self.groups: list[tuple[str, ca.MX, float, float]] = []
         self.legs: list[tuple[ca.MX, ca.MX, ca.MX, int, float]] = []
         self.hover = float(fl.thrust_power(v, v.airframe.mass * GRAVITY))
@@ -312,11 +303,12 @@ class _Builder:
             self.prob.subject_to(expr <= upper)
         self.groups.append((name, expr, lower, upper))
 
-    def leg(self, segment, start, end, n, t_plan, moving, base_mass, seed=None):
-        """Add one leg; ``seed`` (point-mass states, inputs, duration) replaces the plan as its initial guess."""
+    def leg(self, segment, start, end, n, t_plan, moving, payload, seed=None):
+        """Add one leg carrying ``payload`` (kg over the take-off mass); ``seed`` (point-mass states, inputs,
+        duration) replaces the plan as its initial guess."""
         prob, plant, lim, k, r = self.prob, self.plant, self.limits, len(self.legs), self.row
         if seed is None:
-            guess = self._guess(segment, start, t_plan, n, base_mass)
+            guess = self._guess(segment, start, t_plan, n, self.v.airframe.mass + payload)
         else:
             guess = self.model.from_point_mass(*seed[:2])
         X = prob.variable(f"x{k}", (len(plant.states), n + 1), self.x_scale, init=guess[0])
@@ -327,20 +319,21 @@ class _Builder:
             if low > -np.inf or high < np.inf:
                 self.constrain(f"leg {k} {name} bounds", ca.vec(U[i, :]) / self.u_scale[i, 0],
                                low / self.u_scale[i, 0], high / self.u_scale[i, 0])
-        for name, rows, low, high in (("altitude", X[r["z"], :], -np.inf, 0.0), ("SoC window", X[r["soc"], :], *lim.soc),
-                                      ("collocation SoC window", Xc[r["soc"], :], *lim.soc)):
-            self.constrain(f"leg {k} {name}", ca.vec(rows), low, high)
+        if moving:  # the end nodes are waypoints and hover legs stay at theirs: an altitude bound there is active
+            # at the value its equalities fix, which stalled the delivery's ground leg at ipopt's bound relaxation
+            self.constrain(f"leg {k} altitude", ca.vec(X[r["z"], 1:-1]), -np.inf, 0.0)
+        for name, rows in (("SoC window", X[r["soc"], :]), ("collocation SoC window", Xc[r["soc"], :])):
+            self.constrain(f"leg {k} {name}", ca.vec(rows), *lim.soc)
         T = prob.variable(f"t{k}", 1, t_plan, t_plan / 4 if moving else t_plan, 20 * t_plan if moving else t_plan,
                           t_plan if seed is None else seed[2]) if t_plan > 0 else ca.MX(0.0)
-        d = ca.repmat(ca.DM([*self.wind, base_mass]), 1, n)
-        colloc = discretise.collocation(plant, 1.0 / n, self.degree)
-        defects, x_end = colloc.defects.map(n)(X[:, :-1], Xc, U, ca.repmat(T, 1, n), d)
+        d = ca.repmat(ca.vertcat(self.data[0:3], self.data[3] + payload), 1, n)
+        stage = _stage(plant, discretise.collocation(plant, 1.0 / n, self.degree))
+        defects, x_end, power = stage.map(n, "unroll")(X[:, :-1], Xc, U, ca.repmat(T, 1, n), d)
         self.constrain(f"leg {k} dynamics", ca.vec(defects / ca.repmat(ca.DM(self.x_scale), self.degree, n)))
         self.constrain(f"leg {k} continuity", ca.vec((x_end - X[:, 1:]) / ca.DM(self.x_scale)))
         if self.previous is None:
-            initial = np.zeros(len(plant.states))
-            initial[r["soc"]] = self.soc0
-            self.constrain("initial state", (X[:, 0] - ca.DM(initial)) / ca.DM(self.x_scale))
+            initial = ca.vertcat(*[self.data[4] if i == r["soc"] else 0.0 for i in range(len(plant.states))])
+            self.constrain("initial state", (X[:, 0] - initial) / ca.DM(self.x_scale))
         else:
             self.constrain(f"leg {k} joins leg {k - 1}", (X[:, 0] - self.previous) / ca.DM(self.x_scale))
         self.constrain(f"leg {k} waypoint", (X[0:3, -1] - ca.DM(end)) / ca.DM(self.x_scale[0:3]))
@@ -349,7 +342,7 @@ class _Builder:
         speed2 = ca.sum1(X[3:6, :] ** 2)
         self.constrain(f"leg {k} speed", ca.vec(speed2) / lim.max_speed**2, -np.inf, 1.0)
         self.constrain(f"leg {k} climb rate", ca.vec(X[r["vz"], :]) / lim.max_climb, -1.0, 1.0)
-        max_thrust = lim.thrust_to_weight * self.v.airframe.mass * GRAVITY
+        max_thrust = lim.thrust_to_weight * self.data[3] * GRAVITY
         self.constrain(f"leg {k} thrust", ca.vec(self.model.thrust(X[:, :-1], U)) / max_thrust, -np.inf, 1.0)
         points = [("", X[:, :-1], U)]
         if self.model.attitude_states:  # the attitude moves inside an interval: hold the tilt there too
@@ -357,10 +350,9 @@ class _Builder:
         for where, states, inputs in points:
             self.constrain(f"leg {k} {where}tilt", ca.vec(self.model.tilt_cosine(states, inputs)),
                            math.cos(lim.max_tilt), np.inf)
-        power = plant.output.map(n)(X[:, :-1], U, ca.repmat(T, 1, n), d)[0, :]
         battery = (power - U[-1, :]) / lim.battery_power
         self.constrain(f"leg {k} battery power", ca.vec(battery), -lim.charge_power / lim.battery_power, 1.0)
-        self.legs.append((X, U, T, n, base_mass))
+        self.legs.append((X, U, T, n, payload))
         self.plan_time += t_plan
         self.previous = X[:, -1]
 
@@ -377,7 +369,7 @@ class _Builder:
     def finish(self, objective):
         X_end, r = self.legs[-1][0][:, -1], self.row
         self.constrain("terminal speed", X_end[3:6])
-        soc_final = self.soc0 if self.limits.soc_final is None else self.limits.soc_final
+        soc_final = self.data[4] if self.limits.soc_final is None else self.limits.soc_final
         self.constrain("final SoC", X_end[r["soc"]] - soc_final, 0.0, np.inf)
         duration = sum(leg[2] for leg in self.legs)
         scales = {"fuel": float(self.v.fuel_flow(self.hover)) * self.plan_time, "energy": self.hover * self.plan_time,
@@ -397,7 +389,8 @@ class _Builder:
             value = np.asarray(source.value(expr), float).ravel()
             violations[name] = max(violations.get(name, 0.0), float(np.max(np.maximum(lo - value, value - hi), initial=0.0)))
         times, states, inputs, rates, power, durations, starts, t0 = [], [], [], [], [], [], [], 0.0
-        for k, (_, _, T, n, base_mass) in enumerate(self.legs):
+        data = np.asarray(self.prob.opti.value(self.data), float).ravel()
+        for k, (_, _, T, n, payload) in enumerate(self.legs):
             duration = float(np.ravel(sol[f"t{k}"])[0]) if f"t{k}" in sol.values else 0.0
             last = k == len(self.legs) - 1
             starts.append(sum(len(t) for t in times))
@@ -405,7 +398,7 @@ class _Builder:
             x, u = sol[f"x{k}"][:, :n + last], sol[f"u{k}"]
             u = np.column_stack([u, u[:, -1]]) if last else u
             states.append(x), inputs.append(u)
-            d = np.tile([[*self.wind, base_mass]], (x.shape[1], 1)).T
+            d = np.tile([[*data[0:3], data[3] + payload]], (x.shape[1], 1)).T
             rates.append(np.asarray(self.plant.rhs.map(x.shape[1])(x, u, 1.0, d)))
             power.append(np.asarray(self.plant.output.map(x.shape[1])(x, u, 1.0, d))[0])
             durations.append(duration)
