@@ -206,7 +206,7 @@ def kernel_cache(folder: Path):
 
 def _timed(case, jit, integrator) -> tuple[float, float, dict]:
     """Wall and CPU seconds of one run and its settings, as a fresh process would run it (no kernel history)."""
-    sim.SAVED.clear()
+    cache.SAVED.clear()
     start, cpu = time.perf_counter(), cpu_s()
     run = case(**integrator, jit=jit)
     return time.perf_counter() - start, cpu_s() - cpu, {**run.settings, "rows": len(run.frame)}

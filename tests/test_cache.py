@@ -63,11 +63,11 @@ def test_a_corrupt_entry_is_rebuilt_not_used(empty_cache, damage):
 def test_jit_and_optimisation_level_are_chosen_from_horizon_and_cache():
     fn = kernel()
     text = fn.serialize()
-    assert sim._choose_flags(fn, 10, text) is None  # short: the virtual machine is faster
-    assert sim._choose_flags(fn, 10 ** 12, text) == ("-O1",)  # long: the fastest build pays
+    assert cache.choose_flags(fn, 10, text) is None  # short: the virtual machine is faster
+    assert cache.choose_flags(fn, 10 ** 12, text) == ("-O1",)  # long: the fastest build pays
     cache.compiled(fn, ("-O0",))
-    assert sim._choose_flags(fn, 10, text) == ("-O0",)  # cached: no compilation to pay
-    assert sim._choose_flags(fn, 10 ** 12, text) == ("-O1",)  # unless a faster build repays its own
+    assert cache.choose_flags(fn, 10, text) == ("-O0",)  # cached: no compilation to pay
+    assert cache.choose_flags(fn, 10 ** 12, text) == ("-O1",)  # unless a faster build repays its own
 
 
 def test_one_kernel_serves_every_value_of_an_exposed_parameter():
@@ -116,10 +116,10 @@ def test_a_kernel_run_again_and_again_is_compiled_once_its_vm_time_pays_for_it()
     fn = kernel(5.0)
     text = fn.serialize()
     ops = fn.n_instructions()
-    compile_s, _ = sim.BUILDS[("-O0",)]
+    compile_s, _ = cache.BUILDS[("-O0",)]
     steps = 1000
-    runs_to_pay = ops * compile_s / (steps * ops * (sim.VM_S_PER_OP - sim.BUILDS[("-O0",)][1]))
-    choices = [sim._choose_flags(fn, steps, text) for _ in range(int(runs_to_pay) + 2)]
+    runs_to_pay = ops * compile_s / (steps * ops * (cache.VM_S_PER_OP - cache.BUILDS[("-O0",)][1]))
+    choices = [cache.choose_flags(fn, steps, text) for _ in range(int(runs_to_pay) + 2)]
     assert choices[0] is None  # one run alone does not pay for a compilation
     assert choices[-1] == ("-O0",)
     assert choices.index(("-O0",)) in (int(runs_to_pay), int(runs_to_pay) + 1)

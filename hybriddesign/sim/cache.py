@@ -10,6 +10,9 @@ runs (sweep workers) never see a half-written file.
 
 The directory is ``$HYBRIDDESIGN_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/hybriddesign``
 (default ``~/.cache/hybriddesign``); the compiler is ``$CC`` (default ``cc``).
+
+:func:`choose_flags` decides whether a kernel is worth compiling at all, and at which
+optimisation level, from its size, its horizon and what the cache already holds.
 """
 
 from __future__ import annotations
@@ -109,3 +112,42 @@ def _build(fn: ca.Function, flags: tuple[str, ...], library: Path, sidecar: Path
                                     "compiler": list(compiler()), "flags": list(flags), "casadi": ca.__version__}))
         os.replace(target, library)
         os.replace(note, sidecar)
+
+
+# CPU seconds per instruction (compile) and per instruction and step (run), measured on the
+# closed loops of benchmarks/simulation.py (16 k and 37 k instructions; 2-core x86-64, gcc 12).
+# -O2 runs no faster than -O1 there and compiles half as long again, so it is not offered.
+BUILDS = {("-O0",): (4e-5, 1.9e-9), ("-O1",): (1.6e-4, 6e-10)}  # flags -> (compile, run)
+VM_S_PER_OP = 5e-9  # the CasADi virtual machine, per instruction and step
+
+
+def choose_flags(fn: ca.Function, n_steps: int, expression: str) -> tuple[str, ...] | None:
+    """The compiler flags of the fastest way to run ``n_steps`` of ``fn``, or None for the virtual machine.
+
+    Each build costs its run time plus, unless the kernel cache holds it, its compile
+    time (:data:`BUILDS`): a short horizon runs in the virtual machine or at ``-O0``, a
+    long one compiles at ``-O1``, and a cached kernel is used when that is cheapest.
+    A build's compile time is reduced by the run time it would have saved on the earlier
+    runs of the same kernel in this process (ski rental): the points of a sweep, which
+    share one kernel (parameters and controller gains are its inputs), run in the
+    virtual machine until it has cost as much as compiling, then compile once.
+    ``expression`` is ``fn.serialize()``.
+    """
+    ops = fn.n_instructions()
+    run = {None: n_steps * ops * VM_S_PER_OP, **{f: n_steps * ops * r for f, (_, r) in BUILDS.items()}}
+    saved = SAVED.setdefault(hashlib.sha256(expression.encode()).hexdigest(), {})
+    cost = dict(run)
+    try:
+        for flags, (compile_s, _) in BUILDS.items():
+            if not cached(fn, flags, expression):
+                cost[flags] += max(0.0, ops * compile_s - saved.get(flags, 0.0))
+    except RuntimeError:  # no compiler
+        return None
+    choice = min(cost, key=cost.__getitem__)
+    for flags in BUILDS:
+        saved[flags] = saved.get(flags, 0.0) + max(0.0, run[choice] - run[flags])
+    return choice
+
+
+# expression digest -> {flags: run seconds that build would have saved so far}; a fresh process starts empty
+SAVED: dict[str, dict] = {}

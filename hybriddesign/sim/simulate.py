@@ -60,7 +60,6 @@ solver failure. The frame then holds the rows before the event.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 import time
@@ -224,53 +223,14 @@ def _closed_loop_step(plant, controllers, layout, integrate, substeps, sym, merg
 
 # ca.cse on the closed loop costs 6-16 us of tracing per instruction and saves 8-11 % of them
 # (benchmarks/simulation.py semi-active: 0.13 s, 23.5 k -> 21.5 k; the load-sharing bus of
-# reproduce_load_sharing: 0.97 s, 67.7 k -> 60.6 k); in the virtual machine (VM_S_PER_OP) that
+# reproduce_load_sharing: 0.97 s, 67.7 k -> 60.6 k); in the virtual machine (cache.VM_S_PER_OP) that
 # pays from 12-32 k steps on, compiled later still, so shorter runs skip it.
 MERGE_MIN_STEPS = 25_000
-
-# CPU seconds per instruction (compile) and per instruction and step (run), measured on the
-# closed loops of benchmarks/simulation.py (16 k and 37 k instructions; 2-core x86-64, gcc 12).
-# -O2 runs no faster than -O1 there and compiles half as long again, so it is not offered.
-BUILDS = {("-O0",): (4e-5, 1.9e-9), ("-O1",): (1.6e-4, 6e-10)}  # flags -> (compile, run)
-VM_S_PER_OP = 5e-9  # the CasADi virtual machine, per instruction and step
-
 
 def cpu_s() -> float:
     """CPU seconds of this process and its finished children (the C compiler): timings that a loaded machine slows less."""
     children = os.times()
     return time.process_time() + children.children_user + children.children_system
-
-
-def _choose_flags(fn: ca.Function, n_steps: int, expression: str) -> tuple[str, ...] | None:
-    """The compiler flags of the fastest way to run ``n_steps`` of ``fn``, or None for the virtual machine.
-
-    Each build costs its run time plus, unless the kernel cache holds it, its compile
-    time (:data:`BUILDS`): a short horizon runs in the virtual machine or at ``-O0``, a
-    long one compiles at ``-O1``, and a cached kernel is used when that is cheapest.
-    A build's compile time is reduced by the run time it would have saved on the earlier
-    runs of the same kernel in this process (ski rental): the points of a sweep, which
-    share one kernel (parameters and controller gains are its inputs), run in the
-    virtual machine until it has cost as much as compiling, then compile once.
-    ``expression`` is ``fn.serialize()``.
-    """
-    ops = fn.n_instructions()
-    run = {None: n_steps * ops * VM_S_PER_OP, **{f: n_steps * ops * r for f, (_, r) in BUILDS.items()}}
-    saved = SAVED.setdefault(hashlib.sha256(expression.encode()).hexdigest(), {})
-    cost = dict(run)
-    try:
-        for flags, (compile_s, _) in BUILDS.items():
-            if not cache.cached(fn, flags, expression):
-                cost[flags] += max(0.0, ops * compile_s - saved.get(flags, 0.0))
-    except RuntimeError:  # no compiler
-        return None
-    choice = min(cost, key=cost.__getitem__)
-    for flags in BUILDS:
-        saved[flags] = saved.get(flags, 0.0) + max(0.0, run[choice] - run[flags])
-    return choice
-
-
-# expression digest -> {flags: run seconds that build would have saved so far}; a fresh process starts empty
-SAVED: dict[str, dict] = {}
 
 
 def _compile(fn: ca.Function, flags: tuple[str, ...] | None, expression: str,
@@ -363,7 +323,7 @@ def simulate(
         with a note in ``settings``, if compilation fails) with ``cache.FLAGS``. ``None``:
         the cheapest of the virtual machine, ``-O0`` and ``-O1`` for the horizon, a
         build's compilation counted unless the cache holds it, less what the build would
-        have saved on this kernel's earlier runs in the process (:func:`_choose_flags`;
+        have saved on this kernel's earlier runs in the process (:func:`~hybriddesign.sim.cache.choose_flags`;
         fixed-step methods with ``newton_iterations`` only).
     residual_limit : largest accepted implicit-step residual, relative to ``1 + |x|_inf``.
     parameters : values of the plant's exposed parameters (default its nominal ``p0``).
@@ -390,7 +350,7 @@ def simulate(
     traced_cpu, instructions = cpu_s() - cpu, step_fn.n_instructions() if codegen else None
     expression = step_fn.serialize() if codegen else ""  # serialised once: the cache keys of every build
     if jit is None and codegen:
-        build = _choose_flags(step_fn, n_steps, expression)
+        build = cache.choose_flags(step_fn, n_steps, expression)
     else:
         build = cache.FLAGS if jit else None
     compiled = cpu_s()
