@@ -49,6 +49,9 @@ def test_mission_metrics_of_a_short_profile(hardware, hover):
     mean_flow = run.frame["fuel_mass_flow"].mean()
     assert m["fuel_g"] == pytest.approx(mean_flow * 10.0 * 1e3, rel=0.02)
     assert m["worst_bus_dip_v"] > 0.0 and m["mission_within_fuel"]
+    bus = run.frame["bus_voltage"].to_numpy()
+    assert m["bus_dip_p1_v"] <= m["worst_bus_dip_v"]
+    assert np.mean(bus <= reference - m["bus_dip_p1_v"]) == pytest.approx(0.01, abs=1.0 / len(bus))
     assert m["generator_thermal_limit_s"] == pytest.approx(0.0)  # 1.6 x hover stays below the continuous rating
     assert 0 < m["endurance_to_reserve_min"] < hover["simulated_min"]
 

@@ -232,7 +232,17 @@ class MissionDesignOptions(FlightOptions):
 
 
 def mission_metrics(hw: hwm.Hardware, run: SimResult, reference: float, h: dict, opt: MissionDesignOptions) -> dict:
-    """Fuel, final SoC, endurance to the fuel reserve, time at the generator's thermal limit, worst bus dip."""
+    """Fuel, final SoC, endurance to the fuel reserve, time at the generator's thermal limit, bus dips.
+
+    ``worst_bus_dip_v`` is the reference minus the lowest bus sample; ``bus_dip_p1_v`` the reference minus the bus
+    voltage's 1st percentile over the mission's samples (the dip exceeded 1 % of the time). On a flown mission the
+    worst sample is ill-conditioned: the saturating PID (throttle at 0 or 1 most of the time) and the battery's
+    blocking diode (thousands of switches) amplify round-off, so runs whose every Newton step converges (residual
+    1e-13) part by 0.04 V after 50 s. The worst dip, at one of several +1.5 kW load edges of 0.05 s, then moves by
+    10 % with the linear solver, the Newton iterations or the step (1.43-1.63 V on the inspection mission, at 17,
+    278 or 307 s); the 1st percentile by 0.002 V. That one keeps the backward-Euler step error: 0.40 V at 2 ms,
+    0.43 V at 0.25 ms, 0.436 V by Radau IIA at 2 and 1 ms.
+    """
     f = run.frame
     t = f.index.to_numpy()
     fuel = float(np.trapezoid(f["fuel_mass_flow"], t))
@@ -246,6 +256,7 @@ def mission_metrics(hw: hwm.Hardware, run: SimResult, reference: float, h: dict,
     return {"fuel_g": fuel * 1e3, "soc_final": float(f["soc"].iloc[-1]), "mission_s": float(t[-1]),
             "endurance_to_reserve_min": endurance / 60.0, "mission_within_fuel": bool(left >= 0),
             "generator_thermal_limit_s": at_limit, "worst_bus_dip_v": reference - float(f["bus_voltage"].min()),
+            "bus_dip_p1_v": reference - float(np.percentile(f["bus_voltage"], 1.0)),
             "bus_reference_v": reference, "peak_generator_power_w": float(power.max())}
 
 
@@ -311,7 +322,8 @@ def _mission_note(m: dict, opt: MissionDesignOptions) -> str:
     return source + (f"Mission of {m['mission_s']:.0f} s flown with the {opt.manager} manager {within}: {m['fuel_g']:.0f} g fuel, "
             f"final SoC {m['soc_final']:.3f}, {m['generator_thermal_limit_s']:.0f} s at or above the generator's "
             f"continuous power, worst bus dip {m['worst_bus_dip_v']:.2f} V below the {m['bus_reference_v']:.2f} V "
-            f"reference; endurance to a {opt.fuel_reserve:.0%} fuel reserve {m['endurance_to_reserve_min']:.1f} min "
+            f"reference (a single sample, sensitive to round-off; {m['bus_dip_p1_v']:.2f} V exceeded 1 % of the time); "
+            f"endurance to a {opt.fuel_reserve:.0%} fuel reserve {m['endurance_to_reserve_min']:.1f} min "
             "(the mission, then hover on the remaining fuel at the simulated fuel-flow ratio).")
 
 
