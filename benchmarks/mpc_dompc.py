@@ -33,6 +33,7 @@ import numpy as np
 
 from benchmarks.machine import describe, load_average, table
 from benchmarks.mpc import model as bench_model
+from hybriddesign.studies.kinds import mpc as kind
 from hybriddesign.control.mpc.model import QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC, stage_terms
 from hybriddesign.control.mpc.objective import Objective
@@ -148,7 +149,7 @@ def main() -> None:
         raise SystemExit("do-mpc is not installed: pip install '.[bench]' for the do-mpc comparison") from None
     print(describe())
     print(f"do-mpc {version}; ipopt through casadi {ca.__version__}")
-    rows = run(bench_model(), args.steps, args.horizon)
+    rows = run(bench_model(kind.Options()), args.steps, args.horizon)
     print(table(rows, list(dict.fromkeys(k for r in rows for k in r))))
     sqp = rows[0]["do_mpc_over_this"]
     print(f"do-mpc / ours SQP (OSQP), median step time: {sqp} (aim >= 10: {'met' if sqp >= 10 else 'NOT met'})")
