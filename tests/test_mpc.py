@@ -1,6 +1,7 @@
 """Energy-management MPC: the quasi-static model, the QP and its cvxpy statement, SQP against ipopt,
 the fallback, DP, and the controllers on the full plant through the mission harness."""
 
+import hashlib
 import itertools
 
 import numpy as np
@@ -98,6 +99,19 @@ def test_closed_loop_plans_do_not_move_with_the_osqp_tolerance_and_no_qp_falls_b
             soc = model.soc_next(soc, diagnostics["share"], load)
         shares.append(applied)
     np.testing.assert_allclose(shares[0], shares[1], atol=1e-3)
+
+
+def test_a_closed_loop_plans_bit_for_bit_as_recorded(setup):
+    """50 steps of the co-state MPC: the digest of every applied share and kept plan, recorded before the
+    QP step's Python overhead was cut; any change to the numbers handed to OSQP changes it."""
+    _, model = setup
+    law, soc, digest = LinearMPC(model, Objective(soc_value=0.3), 20, pulsed, end=1200.0), 0.8, hashlib.sha256()
+    for t in range(50):
+        load = float(pulsed(t)[0])
+        _, diagnostics = law(float(t), {"soc": soc, "load_power": load})
+        digest.update(np.float64(diagnostics["share"]).tobytes() + law.plan.tobytes())
+        soc = model.soc_next(soc, diagnostics["share"], load)
+    assert digest.hexdigest() == "57581d5fc4adf0dd1e983aa03c0fdf4e68f839b618a9336634ae64c563fd45cb"
 
 
 def test_the_in_place_qp_update_equals_a_fresh_build(setup):
