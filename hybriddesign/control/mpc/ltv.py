@@ -93,6 +93,7 @@ class LinearMPC:
         self.tracking = Tracking(model, output, objective.throttle_min, tracking_gain)
         self.end, self.time = end, 0.0
         self._fuel_soc = self._fuel_soc_call(model, horizon)
+        self.offsets, self.step_q = model.h * np.arange(horizon + 1), np.zeros(horizon)
 
     @staticmethod
     def _fuel_soc_call(model: QuasiStaticModel, n: int):
@@ -125,14 +126,14 @@ class LinearMPC:
             args, rate, _, evaluate = self._fuel_soc
             args[0], args[1], args[2] = self.plan, load, path[:-1]
             evaluate()
-        return o.soc_value - remaining * float(np.mean(rate))
+        return o.soc_value - remaining * float(np.add.reduce(rate) / rate.size)  # np.mean's sum and division
 
     def problem(self, t: float, soc: float) -> tuple[float, np.ndarray, np.ndarray]:
         """Measured SoC, the load forecast over the horizon and the SoC floors at its step ends.
 
         A forecast with fewer values than asked for is padded with its last value (and
         ``short_forecast`` counts the calls that needed it)."""
-        times = t + self.model.h * np.arange(self.horizon + 1)
+        times = t + self.offsets
         load, height = (np.atleast_1d(np.asarray(v, dtype=float)) for v in self.forecast(times))
         if min(load.size, height.size) < times.size:
             self.short_forecast += 1
@@ -147,9 +148,10 @@ class LinearMPC:
         for k in range(iterations):
             qp, path = self.qp.build(soc, load, floor, self.plan, self.applied)
             # the terminal SoC soc_0 - sum c_j a_j valued at terminal_value, not at soc_value
-            c = self.model.h * self.model.current(1.0, load) / self.model.capacity
             terminal = self.terminal_value(load, path, self.qp.fuel_soc / self.model.h)
-            qp.q[:self.horizon] += c * (terminal - self.objective.soc_value) / FUEL_SCALE
+            np.multiply(self.qp.c, terminal - self.objective.soc_value, out=self.step_q)
+            self.step_q /= FUEL_SCALE
+            qp.q[:self.horizon] += self.step_q
             z, diagnostics = self.qp.solve(qp, self.warm)
             total, solve_s = total + diagnostics["iterations"], solve_s + diagnostics["solve_s"]
             if z is None:

@@ -124,7 +124,7 @@ class EnergyQP:
         stage Function's zero-copy call on the plan, load and SoC path buffers."""
         n, o, nl = self.n, self.objective, NL * self.n
         at = self.A_pattern.at
-        self.ga_at, self.floor_at = at[:nl].reshape(n, NL).T, at[2 * nl:2 * nl + self.lower[0].size]
+        self.A_at = np.r_[at[:nl], at[2 * nl:2 * nl + self.lower[0].size]]  # changing: limit rows' ga, floor's c
         A = self.A_pattern.fill(np.r_[np.zeros(nl), -np.ones(nl), np.zeros(self.lower[0].size), -np.ones(n),
                                       np.ones(2 * n)])
         effort = np.full(n, 4.0 * o.effort)  # effort sum (a_k - a_k-1)^2: 2 effort D'D
@@ -139,6 +139,8 @@ class EnergyQP:
         self.data = QP(P, q, A, lo, hi)
         self.u_limits = hi[:nl].reshape(n, NL).T  # a view: limit row (i, k) is hi[NL k + i]
         self.share, self.load, self.soc = np.zeros(n), np.zeros(n), np.zeros(n + 1)
+        self.c, self.later_fs, self.temp = np.zeros(n), np.zeros(n), np.zeros(n)  # later_fs[-1] stays 0
+        self.A_values = np.zeros(self.A_at.size)
         self.out = np.zeros((n, 2 * NL + 3))  # column-major (2 NL + 3, n), as CasADi writes it
         self.buffer, self.evaluate = stage.buffer()
         for i, arg in enumerate((self.share, self.load, self.soc[:-1])):
@@ -148,25 +150,37 @@ class EnergyQP:
     def build(self, soc0: float, load: np.ndarray, floor: np.ndarray, share: np.ndarray, a_prev: float
               ) -> tuple[QP, np.ndarray]:
         """The QP linearised along the plan ``share`` from ``soc0``; and the plan's SoC path ``soc_0..soc_N``
-        (both this object's buffers, overwritten by the next call)."""
-        m, o, n, qp = self.model, self.objective, self.n, self.data
-        c = m.h * m.current(1.0, load) / m.capacity
+        (both this object's buffers, overwritten by the next call). ``c`` keeps each step's SoC per unit share."""
+        m, o, n, qp, nl = self.model, self.objective, self.n, self.data, NL * self.n
+        c, soc, later_fs, t = self.c, self.soc[1:], self.later_fs, self.temp
+        np.multiply(m.current(1.0, load), m.h, out=c)
+        c /= m.capacity
         self.share[:], self.load[:] = share, load
         self.soc[0] = soc0
-        np.cumsum(c * share, out=self.soc[1:])
-        np.subtract(soc0, self.soc[1:], out=self.soc[1:])
+        np.multiply(c, share, out=t)
+        np.cumsum(t, out=soc)
+        np.subtract(soc0, soc, out=soc)
         self.evaluate()
         out = self.out.T
-        ga, curvature, fuel_share, fuel_soc = out[:NL], out[2 * NL], out[2 * NL + 1], out[2 * NL + 2]
-        qp.A.data[self.ga_at] = ga
-        qp.A.data[self.floor_at] = c[self.lower[1]] / SOC_SCALE
+        curvature, fuel_share, fuel_soc = out[2 * NL], out[2 * NL + 1], out[2 * NL + 2]
+        self.A_values[:nl].reshape(n, NL)[:] = self.out[:, :NL]  # ga, step-major as ga_at
+        np.take(c, self.lower[1], out=self.A_values[nl:])
+        self.A_values[nl:] /= SOC_SCALE
+        qp.A.data[self.A_at] = self.A_values
         self.u_limits[:] = out[NL:2 * NL]
         self.fuel_soc = fuel_soc
-        qp.u[NL * n:(NL + 1) * n] = (soc0 - floor) / SOC_SCALE
-        qp.P.data[self.diagonal_at] = (curvature + self.effort) / FUEL_SCALE
-        later_fs = np.zeros(n)  # sum over k > j of the fuel's SoC derivative at k
-        np.cumsum(fuel_soc[:0:-1], out=later_fs[-2::-1])
-        qp.q[:n] = (fuel_share + c * (o.soc_value - later_fs)) / FUEL_SCALE
+        u_floor = qp.u[nl:nl + n]
+        np.subtract(soc0, floor, out=u_floor)
+        u_floor /= SOC_SCALE
+        np.add(curvature, self.effort, out=t)
+        t /= FUEL_SCALE
+        qp.P.data[self.diagonal_at] = t
+        np.cumsum(fuel_soc[:0:-1], out=later_fs[-2::-1])  # sum over k > j of the fuel's SoC derivative at k
+        q = qp.q[:n]
+        np.subtract(o.soc_value, later_fs, out=q)
+        q *= c
+        q += fuel_share
+        q /= FUEL_SCALE
         qp.q[0] -= 2.0 * o.effort * a_prev / FUEL_SCALE
         return qp, self.soc
 
@@ -186,12 +200,18 @@ class EnergyQP:
         else:
             self.solver.update(q=s.q, u=s.u, Px=s.P.data, Ax=s.A.data)  # l is constant
         if warm is not None:
-            y = None if self.duals is None else self.cost * self.duals / self.E
-            self.solver.warm_start(x=warm / self.D, y=y)
+            x, y = np.divide(warm, self.D, out=self.warm_x), None
+            if self.duals is not None:
+                y = np.multiply(self.duals, self.cost, out=self.warm_y)
+                y /= self.E
+            self.solver.warm_start(x=x, y=y)
         res = self.solver.solve(raise_error=False)
         status = str(res.info.status)
-        ok = status in ("solved", "solved inaccurate") and res.x is not None and np.all(np.isfinite(res.x))
-        self.duals = self.E * res.y / self.cost if ok else None
+        ok = status in ("solved", "solved inaccurate") and res.x is not None and np.isfinite(res.x).all()
+        self.duals = None
+        if ok:
+            self.duals = np.multiply(self.E, res.y, out=self.last_duals)
+            self.duals /= self.cost
         return (self.D * res.x if ok else None), {"status": status, "success": ok, "iterations": int(res.info.iter),
                                                   "objective": float(res.info.obj_val) / self.cost,
                                                   "solve_s": float(res.info.run_time)}
@@ -203,6 +223,7 @@ class EnergyQP:
         self.P_scale = self.cost * self.D[qp.P.indices] * self.D[columns[0]]
         self.A_scale = self.E[qp.A.indices] * self.D[columns[1]]
         self.scaled = QP(qp.P.copy(), qp.q.copy(), qp.A.copy(), self.E * qp.l, qp.u.copy())
+        self.warm_x, self.warm_y, self.last_duals = np.zeros(qp.q.size), np.zeros(qp.u.size), np.zeros(qp.u.size)
 
     def shift(self) -> None:
         """The last duals moved one step on, each row block's last step repeated (with the plan's shift)."""
