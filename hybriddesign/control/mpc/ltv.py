@@ -156,8 +156,8 @@ class LinearMPC:
             total, solve_s = total + diagnostics["iterations"], solve_s + diagnostics["solve_s"]
             if z is None:
                 break
-            plan = np.clip(self.qp.unpack(z)[0], *self.qp.bounds)
-            step, self.plan, self.warm = np.max(np.abs(plan - self.plan)), plan, z
+            plan = np.minimum(np.maximum(self.qp.unpack(z)[0], self.qp.bounds[0]), self.qp.bounds[1])  # np.clip's values
+            step, self.plan, self.warm = np.abs(plan - self.plan).max(), plan, z
             if step < tolerance:
                 break
         return {**diagnostics, "iterations": total, "solve_s": solve_s, "qps": k + 1}
