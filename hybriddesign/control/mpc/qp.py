@@ -158,7 +158,7 @@ class EnergyQP:
         self.share[:], self.load[:] = share, load
         self.soc[0] = soc0
         np.multiply(c, share, out=t)
-        np.cumsum(t, out=soc)
+        np.add.accumulate(t, out=soc)  # np.cumsum without its dispatch
         np.subtract(soc0, soc, out=soc)
         self.evaluate()
         out = self.out.T
@@ -175,7 +175,7 @@ class EnergyQP:
         np.add(curvature, self.effort, out=t)
         t /= FUEL_SCALE
         qp.P.data[self.diagonal_at] = t
-        np.cumsum(fuel_soc[:0:-1], out=later_fs[-2::-1])  # sum over k > j of the fuel's SoC derivative at k
+        np.add.accumulate(fuel_soc[:0:-1], out=later_fs[-2::-1])  # sum over k > j of the fuel's SoC derivative at k
         q = qp.q[:n]
         np.subtract(o.soc_value, later_fs, out=q)
         q *= c
