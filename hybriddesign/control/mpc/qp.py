@@ -163,7 +163,7 @@ class EnergyQP:
         self.evaluate()
         out = self.out.T
         curvature, fuel_share, fuel_soc = out[2 * NL], out[2 * NL + 1], out[2 * NL + 2]
-        self.A_values[:nl].reshape(n, NL)[:] = self.out[:, :NL]  # ga, step-major as ga_at
+        self.A_values[:nl].reshape(n, NL)[:] = self.out[:, :NL]  # ga: the first NL n places of A_at (step-major)
         np.take(c, self.lower[1], out=self.A_values[nl:])
         self.A_values[nl:] /= SOC_SCALE
         qp.A.data[self.A_at] = self.A_values
