@@ -148,6 +148,12 @@ def fly(plant: Plant, x0: Mapping[str, float], laws: Sequence[Controller], missi
                     limits=limits)
 
 
+def burnt(frame) -> np.ndarray:
+    """Fuel burnt up to each sample of a run's frame [kg]: its fuel flow held over each interval."""
+    t = frame.index.to_numpy()
+    return np.cumsum(frame["fuel_mass_flow"].to_numpy() * np.diff(t, append=t[-1]))
+
+
 def score(run: SimResult, mission: Mission, law: str | None, soc_value: float, soc0: float, nominal_voltage: float,
           limits: Mapping[str, tuple[float, float]], soc_floor: Callable[[np.ndarray], np.ndarray]) -> dict[str, float]:
     """The comparison figures of one run (fuel in g; ``law`` names the host law whose step time is reported).
@@ -160,7 +166,7 @@ def score(run: SimResult, mission: Mission, law: str | None, soc_value: float, s
     f = run.frame
     t = f.index.to_numpy()
     dt = np.diff(t, append=t[-1])
-    fuel = float(np.sum(f["fuel_mass_flow"].to_numpy() * dt))
+    fuel = float(burnt(f)[-1])
     soc = f["soc"].to_numpy()
     broken = {"soc_floor": soc < soc_floor(t) - 1e-9}
     for column, (lo, hi) in limits.items():

@@ -403,18 +403,9 @@ def _figures(runs, missions, hardware, opt) -> dict:
             ax.legend()
             figures[f"load_{name}"] = fig
     for m in missions:
-        fig, axes = new_figure(f"Mission {m}: controllers on the full passive plant", "time [s]", nrows=4, sharex=True,
-                               size_in=(8, 9))
-        for name in opt.controllers:
-            f = runs[m, name].frame.iloc[::50]
-            t = f.index.to_numpy()
-            fuel = np.cumsum(f["fuel_mass_flow"].to_numpy()) * (t[1] - t[0]) * 1e3
-            for ax, y in zip(axes, (f["bus_voltage"], f["speed_rpm"], f["soc"], fuel)):
-                ax.plot(t, y, lw=0.8, label=name)
-        for ax, label in zip(axes, ("bus voltage [V]", "engine speed [rpm]", "SoC", "fuel [g]")):
-            ax.set_ylabel(label)
-        axes[0].legend(ncol=5, fontsize=7)
-        figures[f"time_series_{m}"] = fig
+        figures[f"time_series_{m}"] = time_series(
+            f"Mission {m}: controllers on the full passive plant", {name: runs[m, name] for name in opt.controllers},
+            (("bus_voltage", "bus voltage [V]"), ("speed_rpm", "engine speed [rpm]")), every=50)
     figures["bsfc_operating_points"] = _bsfc_figure(runs, hardware, opt, MAIN if MAIN in missions else m)
     fig, ax = new_figure("Energy-manager step times", "wall time per call [ms]", "calls")
     for name in opt.controllers:
@@ -425,6 +416,21 @@ def _figures(runs, missions, hardware, opt) -> dict:
     ax.legend()
     figures["step_time_histograms"] = fig
     return figures
+
+
+def time_series(title: str, runs: dict, panels: tuple, every: int):
+    """Each run's ``panels`` ((column, axis label) pairs), SoC and fuel burnt over time, every ``every``-th sample."""
+    fig, axes = new_figure(title, "time [s]", nrows=len(panels) + 2, sharex=True, size_in=(8, 9))
+    labels = [label for _, label in panels] + ["SoC", "fuel [g]"]
+    for name, run in runs.items():
+        f = run.frame
+        values = [f[column] for column, _ in panels] + [f["soc"], pd.Series(1e3 * harness.burnt(f), f.index)]
+        for ax, y in zip(axes, values):
+            ax.plot(y.index[::every], y.to_numpy()[::every], lw=0.8, label=name)
+    for ax, label in zip(axes, labels):
+        ax.set_ylabel(label)
+    axes[0].legend(ncol=5, fontsize=7)
+    return fig
 
 
 def _bsfc_figure(runs, hardware, opt, mission):

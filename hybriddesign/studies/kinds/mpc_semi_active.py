@@ -32,7 +32,6 @@ from hybriddesign.control.rules import PowerFollower, Schedule
 from hybriddesign.mission import segments as sg
 from hybriddesign.models import battery as bat
 from hybriddesign.powertrain import rigs, topologies
-from hybriddesign.report.plots import new_figure
 from hybriddesign.sim import harness
 from hybriddesign.studies.kinds import mpc
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
@@ -146,23 +145,11 @@ def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
             rows.append({"mission": mission.name, "controller": name, **figures})
     table = pd.DataFrame(rows)
     metrics = {f"{r['mission']}_{r['controller']}_{k}": float(r[k]) for r in table.to_dict("records") for k in KEYS}
-    return StudyResult(metrics=metrics, tables={"comparison": table}, figures={"time_series": _figure(runs, mission)},
+    figure = mpc.time_series(f"Mission {mission.name} on the semi-active unit", runs,
+                             (("bus_voltage", "bus voltage [V]"), ("input_voltage", "rectifier-side voltage [V]")),
+                             every=100)
+    return StudyResult(metrics=metrics, tables={"comparison": table}, figures={"time_series": figure},
                        notes=[_note(table, hardware, opt)])
-
-
-def _figure(runs: dict, mission: harness.Mission):
-    fig, axes = new_figure(f"Mission {mission.name} on the semi-active unit", "time [s]", nrows=4, sharex=True,
-                           size_in=(8, 9))
-    for name, run in runs.items():
-        f = run.frame.iloc[::100]
-        t = f.index.to_numpy()
-        fuel = np.cumsum(f["fuel_mass_flow"].to_numpy()) * (t[1] - t[0] if len(t) > 1 else 0.0) * 1e3
-        for ax, y in zip(axes, (f["bus_voltage"], f["input_voltage"], f["soc"], fuel)):
-            ax.plot(t, y, lw=0.8, label=name)
-    for ax, label in zip(axes, ("bus voltage [V]", "rectifier-side voltage [V]", "SoC", "fuel [g]")):
-        ax.set_ylabel(label)
-    axes[0].legend(fontsize=7)
-    return fig
 
 
 def _note(table: pd.DataFrame, hardware, opt: Options) -> str:
