@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 
 from hybriddesign import presets
 from hybriddesign.control import loops
-from hybriddesign.control.mpc import dp
+from hybriddesign.control.mpc import dp, units
 from hybriddesign.control.mpc.ltv import LinearMPC, Tracking
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
@@ -31,7 +31,7 @@ def setup():
     grid = Grid(np.linspace(0.0, 0.9, 6), np.linspace(300.0, 2700.0, 5), np.linspace(0.1, 1.0, 4))
     hardware = {"engine": L("engine", "zenoah-g320rc"), "generator": L("generator", "maytech-mto6374-170"),
                 "battery": BATTERY, "bus": L("bus", "thesis-passive-48v")}
-    return topo, QuasiStaticModel.build(topo, hardware, grid, 1.0, jit=False)  # the VM: no compile in tests
+    return topo, QuasiStaticModel.build(units.passive(topo, hardware), hardware, grid, 1.0, jit=False)  # the VM: no compile in tests
 
 
 def pulsed(t):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from hybriddesign import presets
+from hybriddesign.control.mpc import units
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.powertrain import topologies as T
 
@@ -18,7 +19,7 @@ def test_do_mpc_and_ours_apply_the_same_share_on_one_step():
                                             "lipo-12s-10000-25c", "thesis-passive-48v"))}
     topo = T.passive(*hardware.values())
     grid = Grid(np.linspace(0.0, 0.9, 4), np.linspace(300.0, 2700.0, 4), np.linspace(0.1, 1.0, 4))
-    model = QuasiStaticModel.build(topo, hardware, grid, 1.0, jit=False)
+    model = QuasiStaticModel.build(units.passive(topo, hardware), hardware, grid, 1.0, jit=False)
     rows = mpc_dompc.run(model, steps=1, horizon=5)
     assert [r["controller"] for r in rows] == list(mpc_dompc.AGREE) + ["do-mpc (ipopt)"]
     for row in rows:

@@ -6,12 +6,15 @@
 - :class:`LoadSharingRig` (preset kind ``load_sharing``): what the load-sharing loop of
   fig. 5.10 needs beyond converter, bus and battery (run on ``topologies.semi_active_bus``);
 - :func:`with_sensor_lags`: any plant with first-order sensors on chosen outputs;
+- :func:`shared_reference`: a semi-active topology with its converters' references one input
+  (what the centralised load-sharing PI writes to all of them);
 - :func:`buck_duty`, :func:`converter_reference`, :func:`onset_soc`: the steady duty,
   converter reference and battery SoC that put a rig where a study starts it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import ClassVar, Mapping
@@ -24,6 +27,7 @@ from hybriddesign.models import dcdc
 from hybriddesign.models.bus import BusParams
 from hybriddesign.models.params import Params, quantity
 from hybriddesign.powertrain.plant import Exposed, Plant, assemble
+from hybriddesign.powertrain.topologies import Topology
 
 BUCK_STATES = ("inductor_current", "output_voltage", "duty_applied")
 
@@ -86,6 +90,31 @@ def with_sensor_lags(plant: Plant, lags: Mapping[str, float]) -> Plant:
 
     return assemble(f"{plant.name}_sensed", [*plant.states, *measured], plant.inputs, plant.disturbances, equations,
                     defaults=plant.defaults, parameters=parameters, scales=plant.scales)
+
+
+def shared_reference(topo: Topology, prefix: str = "converter_ref_", name: str = "converter_ref") -> Topology:
+    """``topo`` with every input named ``prefix...`` replaced by one input ``name`` (last among the inputs).
+
+    The centralised load-sharing PI writes one reference to all converters (eq. 5.17-5.21), so a
+    steady state it holds has one converter unknown, not ``N``: with the throttle, two inputs for
+    two targets. Plant, outputs and flows are ``topo``'s, called with the reference repeated.
+    """
+    p = topo.plant
+    tied = [n for n in p.inputs if n.startswith(prefix)]
+    if not tied:
+        raise ValueError(f"{p.name}: no input named {prefix}* to share (inputs {list(p.inputs)})")
+    inputs = [n for n in p.inputs if n not in tied] + [name]
+    x, u = ca.SX.sym("x", len(p.states)), ca.SX.sym("u", len(inputs))
+    q, d = ca.SX.sym("p", len(p.parameters)), ca.SX.sym("d", len(p.disturbances))
+    full = ca.vertcat(*[u[-1] if n in tied else u[inputs.index(n)] for n in p.inputs])
+
+    def tied_function(f: ca.Function) -> ca.Function:
+        return ca.Function(f"{f.name()}_shared", [x, u, q, d], [f(x, full, q, d)], ["x", "u", "p", "d"], f.name_out())
+
+    scales = {**{n: v for n, v in p.scales.items() if n not in tied}, name: p.scales.get(tied[0], 1.0)}
+    plant = dataclasses.replace(p, name=f"{p.name}_shared", inputs=tuple(inputs), rhs=tied_function(p.rhs),
+                                output=tied_function(p.output), scales=scales)
+    return dataclasses.replace(topo, plant=plant, flows=tied_function(topo.flows))
 
 
 def buck_rig_plant(converter: dcdc.ConverterParams, rig: BuckCascadeRig) -> Plant:

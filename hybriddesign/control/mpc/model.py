@@ -51,7 +51,8 @@ from hybriddesign.powertrain.topologies import Topology
 
 FIELDS = ("fuel_mass_flow", "bus_voltage", "speed_rpm", "generator_current", "torque_margin")
 DEGREES = (4, 3, 2)  # polynomial degrees in share, load, SoC
-SETPOINTS = ("bus_reference", "throttle_cmd")  # what an energy manager may write
+BUS_SETPOINTS = ("bus_reference", "sharing_reference")  # the bus PID's (passive) or the sharing PI's (semi-active)
+SETPOINTS = (*BUS_SETPOINTS, "throttle_cmd")  # what an energy manager may write
 
 
 @dataclass(frozen=True)
@@ -69,44 +70,62 @@ class Grid:
                 raise ValueError(f"quasi-static grid: {name} = {list(axis)}, expected >= 4 increasing values")
 
 
-def _point(topo: Topology, battery: BatteryParams, current: float, power: float, soc: float,
+@dataclass(frozen=True)
+class Unit:
+    """A power unit as its table sees it: the steady states that hold a battery current.
+
+    ``topology``'s steady state at each point solves ``solve_for`` (their values in ``inputs``,
+    which gives every input, start the search) so that the battery gives the point's current
+    and each of ``targets`` (output -> value) holds; ``start(current, power, soc)`` is the
+    first guess of a share sweep (states, and solved inputs if known); ``nominal_voltage`` [V]
+    turns a share into a current. :mod:`.units` builds the passive and semi-active ones.
+    """
+
+    topology: Topology
+    inputs: Mapping[str, float]
+    solve_for: tuple[str, ...]
+    targets: Mapping[str, float]
+    start: Callable[[float, float, float], Mapping[str, float]]
+    nominal_voltage: float
+
+
+def _point(unit: Unit, current: float, power: float, soc: float,
            guess: Mapping[str, float] | None) -> dict[str, float]:
-    """The steady state with the battery giving ``current`` at load ``power`` (throttle solved)."""
-    v = float(bat.ocv(battery, soc)) - float(bat.resistance(battery, soc)) * current - 0.4
-    start = guess or {"v_bus": v, "generator_current": max(power / v - current, 0.5),
-                      "v1": bat.polarisation(battery)[0] * current}
-    point = topo.steady_state({"throttle_cmd": 0.4}, {"load_power": power}, soc=soc,
-                              targets={"battery_current": current}, solve_for=["throttle_cmd"], guess=start)
-    return {**point.outputs, **point.states, "throttle_cmd": point.inputs["throttle_cmd"]}
+    """The steady state with the battery giving ``current`` at load ``power`` (``unit.solve_for`` solved)."""
+    start = guess or unit.start(current, power, soc)
+    inputs = {**unit.inputs, **{n: start[n] for n in unit.solve_for if n in start}}
+    point = unit.topology.steady_state(inputs, {"load_power": power}, soc=soc,
+                                       targets={**unit.targets, "battery_current": current},
+                                       solve_for=list(unit.solve_for), guess=start)
+    return {**point.outputs, **point.states, **{n: point.inputs[n] for n in unit.solve_for}}
 
 
-def steady_table(topo: Topology, hardware: Mapping, grid: Grid) -> dict[str, np.ndarray]:
+def steady_table(unit: Unit, hardware: Mapping, grid: Grid) -> dict[str, np.ndarray]:
     """Each of :data:`FIELDS` and ``throttle_cmd`` on ``share x load x soc`` (nan where no steady state was found).
 
-    ``hardware`` maps ``engine, generator, battery, bus`` to the topology's parameters.
+    ``hardware`` maps ``engine, generator`` to the topology's parameters (the torque margin's).
 
-    The battery current at share ``a`` and load ``P`` is ``a P / nominal_voltage``. Each
-    search starts from the last point found along the share axis, else from the battery's
-    own figures.
+    The battery current at share ``a`` and load ``P`` is ``a P / unit.nominal_voltage``. Each
+    search starts from the last point found along the share axis, else from ``unit.start``.
     """
-    battery, nominal_voltage = hardware["battery"], hardware["bus"].nominal_voltage
+    states = [n for n in unit.topology.plant.states if n != "soc"]
     shape = (len(grid.share), len(grid.load), len(grid.soc))
     table = {f: np.full(shape, np.nan) for f in (*FIELDS, "throttle_cmd")}
     for j, power in enumerate(grid.load):
         for s, soc in enumerate(grid.soc):
             guess = None
             for i, share in enumerate(grid.share):
-                current = float(share * power / nominal_voltage)
+                current = float(share * power / unit.nominal_voltage)
                 point = None
                 for start in ([guess] if guess else []) + [None]:
                     try:
-                        point = _point(topo, battery, current, float(power), float(soc), start)
+                        point = _point(unit, current, float(power), float(soc), start)
                         break
                     except RuntimeError:
                         continue
                 if point is None:
                     continue
-                guess = {n: point[n] for n in topo.plant.states if n != "soc"}
+                guess = {n: point[n] for n in states}
                 w = point["speed"]
                 point["torque_margin"] = float(eng.torque(hardware["engine"], 1.0, w)
                                                - gen.shaft_torque(hardware["generator"], point["generator_current"], w))
@@ -164,12 +183,12 @@ class QuasiStaticModel:
     _compiled: dict = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
-    def build(cls, topo: Topology, hardware: Mapping, grid: Grid, h: float, jit: bool = True) -> "QuasiStaticModel":
-        """Tabulate ``topo``'s steady states on ``grid`` (``hardware``: engine, generator, battery, bus) and fit them."""
-        raw = steady_table(topo, hardware, grid)
+    def build(cls, unit: Unit, hardware: Mapping, grid: Grid, h: float, jit: bool = True) -> "QuasiStaticModel":
+        """Tabulate ``unit``'s steady states on ``grid`` (``hardware``: engine, generator, battery) and fit them."""
+        raw = steady_table(unit, hardware, grid)
         found = {f: np.isfinite(v) for f, v in raw.items()}
         table = {f: fill(v, np.asarray(grid.share, float)) for f, v in raw.items()}
-        return cls.from_table(grid, table, h, hardware["battery"], hardware["bus"].nominal_voltage, found, jit)
+        return cls.from_table(grid, table, h, hardware["battery"], unit.nominal_voltage, found, jit)
 
     @classmethod
     def from_table(cls, grid: Grid, table: Mapping[str, np.ndarray], h: float, battery: BatteryParams,
@@ -237,10 +256,10 @@ class QuasiStaticModel:
 
     def setpoint(self, output: str, share: float, load: float, soc: float, throttle_min: float = 0.0) -> float:
         """What an energy manager writes to apply ``share``: the bus voltage that holds it
-        (``output="bus_reference"``, for the bus loop under it) or its throttle (``"throttle_cmd"``)."""
+        (``output`` one of :data:`BUS_SETPOINTS`, for the bus loop under it) or its throttle (``"throttle_cmd"``)."""
         if output == "throttle_cmd":
             return self.throttle(share, load, soc, throttle_min)
-        if output != "bus_reference":
+        if output not in BUS_SETPOINTS:
             raise ValueError(f"energy-manager output {output!r}, expected one of {SETPOINTS}")
         return float(self.point(share, load, soc)[self.index("bus_voltage")])
 

@@ -30,6 +30,7 @@ from matplotlib.figure import Figure
 
 from hybriddesign.control import loops
 from hybriddesign.control.laws import pid_controller
+from hybriddesign.control.mpc import units
 from hybriddesign.control.mpc.ltv import LinearMPC
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.objective import Objective
@@ -117,7 +118,7 @@ def _managed(hw: hwm.Hardware, topo: Any, start: Any, reference: float, times: A
     else:
         top = min(1.3 * float(np.max(powers)), g.continuous_power)  # the table spans what the unit can sustain
         grid = Grid(np.linspace(0.0, 0.9, 10), np.linspace(0.3 * top, top, 9), np.linspace(0.1, 1.0, 4))
-        model = QuasiStaticModel.build(topo, hw.parts, grid, opt.mpc_sample_s)
+        model = QuasiStaticModel.build(units.passive(topo, hw.parts), hw.parts, grid, opt.mpc_sample_s)
         process = loops.bus_process(hw.parts, start, loops.bus_loop_lags(0.01, 0.0, "numeric_pid"))
         gains = loops.bus_gains(loops.bus_voltage_design(process, "numeric_pid", 0.5), 0.01)
         laws = [pid_controller("bus_voltage_pid", gains, 0.01, "bus_voltage", "throttle_cmd", "bus_reference",

@@ -32,7 +32,7 @@ import pydantic
 
 from hybriddesign.control import loops
 from hybriddesign.control.laws import pid_controller
-from hybriddesign.control.mpc import dp
+from hybriddesign.control.mpc import dp, units
 from hybriddesign.control.mpc.ltv import LinearMPC
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
@@ -207,7 +207,8 @@ def optimised_missions(hardware, opt: Options, name: str, ctx: RunContext, windo
     return missions, figures
 
 
-def _objective(hardware, opt: Options) -> Objective:
+def objective_of(hardware, opt) -> Objective:
+    """The energy managers' objective from the options' SoC value, bus band and SoC floor (either kind's)."""
     return Objective(soc_value=opt.soc_value_kg, bus_min=opt.bus_min_v, bus_max=opt.bus_max_v, soc_min=opt.soc_min,
                      battery_current_max=bat.max_current(hardware["battery"]),
                      generator_current_max=hardware["generator"].rated_current)
@@ -239,19 +240,24 @@ def _laws(name: str, hardware, model, objective, opt: Options, mission, start, e
                else PowerFollower(Schedule(soc_low=opt.soc_min + 0.1), opt.rules_period_s, start.inputs["throttle_cmd"],
                                   throttle_min=objective.throttle_min))
         return ([bus_pid(hardware, start, output)] if opt.bus_layer == "pid" else []) + [law.law(name)], name
-    applied = {"output": output, "tracking_gain": opt.tracking_gain}
-    end = mission.duration if opt.costate else None
-    if name == "mpc_qp":
-        law = LinearMPC(model, objective, opt.horizon, forecast, end=end, **applied).law(name)
-    elif name == "mpc_nl":
-        law = NonlinearMPC(model, objective, opt.horizon, forecast, end=end, **applied).law(name)
-    else:
-        law = dp.DPPolicy(dp.solve(*_dp_problem(model, objective, opt, forecast, mission)), model, objective,
-                          **applied).law(name)
+    law = energy_manager(name, model, objective, opt, mission, forecast, output)
     return ([bus_pid(hardware, start, output)] if opt.bus_layer == "pid" else []) + [law], name
 
 
-def _dp_problem(model, objective, opt: Options, forecast, mission) -> tuple:
+def energy_manager(name: str, model, objective, opt, mission, forecast, output: str):
+    """The host law of ``name`` (``mpc_qp``, ``mpc_nl`` or ``dp``) on ``model`` writing ``output``; ``opt`` gives
+    ``horizon``, ``tracking_gain``, ``costate`` and what :func:`dp_problem` reads (either kind's options)."""
+    applied = {"output": output, "tracking_gain": opt.tracking_gain}
+    end = mission.duration if opt.costate else None
+    if name == "mpc_qp":
+        return LinearMPC(model, objective, opt.horizon, forecast, end=end, **applied).law(name)
+    if name == "mpc_nl":
+        return NonlinearMPC(model, objective, opt.horizon, forecast, end=end, **applied).law(name)
+    return dp.DPPolicy(dp.solve(*dp_problem(model, objective, opt, forecast, mission)), model, objective,
+                       **applied).law(name)
+
+
+def dp_problem(model, objective, opt: Options, forecast, mission) -> tuple:
     """The arguments of :func:`dp.solve` for ``mission`` at the energy manager's step."""
     t = np.arange(int(mission.duration / opt.sample_s) + 1) * opt.sample_s
     load, height = forecast(t)
@@ -281,12 +287,12 @@ def _run(name, hardware, opt, model, objective, mission, topo, error=0.0):
 def mpc_vs_pid(study: Study, ctx: RunContext) -> StudyResult:
     """Energy-management MPC (NMPC, LTV-QP) against the bus PID, rules and DP on three 20-min missions."""
     opt, hardware = study.options, study.hardware
-    objective = _objective(hardware, opt)
+    objective = objective_of(hardware, opt)
     topo = _topology(hardware)
     with ctx.stage("quasi-static table"):
         grid = Grid(np.linspace(0.0, 0.9, opt.share_points), np.linspace(300.0, 2700.0, opt.load_points),
                     np.linspace(0.1, 1.0, opt.soc_points))
-        model = QuasiStaticModel.build(topo, hardware, grid, opt.sample_s, opt.jit)
+        model = QuasiStaticModel.build(units.passive(topo, hardware), hardware, grid, opt.sample_s, opt.jit)
     missions = {m: harness.load_mission(m) for m in opt.missions}
     with ctx.stage("6-DOF flights"):
         missions.update({f"flown_{m}": flown_mission(hardware, m, opt.flown_duration_s, opt.conversion_efficiency)
@@ -311,7 +317,7 @@ def mpc_vs_pid(study: Study, ctx: RunContext) -> StudyResult:
         rows += _robustness(hardware, opt, model, objective, missions, topo)
     table = pd.DataFrame(rows)
     main = MAIN if MAIN in missions else next(iter(missions))
-    _, grid_error = dp.grid_error(*_dp_problem(model, objective, opt, missions[main].forecast(), missions[main]))
+    _, grid_error = dp.grid_error(*dp_problem(model, objective, opt, missions[main].forecast(), missions[main]))
     metrics = {**_metrics(table), **flights, **_savings(table, opt), "dp_grid_error_g": 1e3 * grid_error,
                **{f"model_fit_error_{k}": v for k, v in model.fit_error.items()}}
     figures = _figures(runs, missions, hardware, opt)

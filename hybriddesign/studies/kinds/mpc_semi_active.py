@@ -21,6 +21,7 @@ PI's sample time (the rig's); the speed of each run (``c_realtime_x``) is report
 
 from __future__ import annotations
 
+import time
 from typing import Literal
 
 import numpy as np
@@ -28,6 +29,8 @@ import pandas as pd
 import pydantic
 
 from hybriddesign.control import loops
+from hybriddesign.control.mpc import units
+from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.rules import PowerFollower, Schedule
 from hybriddesign.mission import segments as sg
 from hybriddesign.models import battery as bat
@@ -41,9 +44,11 @@ HARDWARE = {"engine": "engine/zenoah-g320rc", "generator": "generator/maytech-mt
             "battery": "battery/tattu-6s-10000-25c", "bus_in": "bus/thesis-passive-48v",
             "bus_dc": "bus/thesis-semiactive-24v", "rig": "load_sharing/thesis-fig-5-10",
             "airframe": "airframe/hexa-x-17in-10kg", "propulsor": "propulsor/tmotor-mn4014-400-p17x5.8"}
-CONTROLLERS = ("pid", "rules")
+CONTROLLERS = ("pid", "rules", "mpc_qp", "mpc_nl", "dp")
+MANAGERS = ("mpc_qp", "mpc_nl", "dp")  # the energy managers on the quasi-static model
 CONVERTERS = 4
-KEYS = ("fuel_g", "final_soc", "equiv_fuel_g", "bus_rms_error_v", "violation_s", "completed", "realtime_x")
+KEYS = ("fuel_g", "final_soc", "equiv_fuel_g", "bus_rms_error_v", "violation_s", "completed", "realtime_x",
+        "step_median_ms", "step_p99_ms")
 
 
 class Options(pydantic.BaseModel):
@@ -69,6 +74,20 @@ class Options(pydantic.BaseModel):
     rules_period_s: float = pydantic.Field(0.1, ge=0.01, le=10, description="sample time of the power follower")
     rules_gain_v_per_a: float = pydantic.Field(
         0.005, gt=0, description="bus reference per ampere of battery-current error (the 6S pack moves ~50 A per volt)")
+    horizon: int = pydantic.Field(50, ge=2, le=400, description="MPC horizon [steps]")
+    sample_s: float = pydantic.Field(1.0, ge=0.5, le=10, description="energy-manager step and prediction step")
+    tracking_gain: float = pydantic.Field(
+        0.5, ge=0, le=1, description="MPC and DP apply their share offset-free from the battery current (0: open loop)")
+    costate: bool = pydantic.Field(
+        True, description="MPC values the SoC at its horizon's end by the co-state to the mission's end (else soc_value_kg)")
+    share_max: float = pydantic.Field(0.9, gt=0, le=1, description="highest battery share of the quasi-static table")
+    table_load_w: tuple[float, float] = pydantic.Field(
+        (400.0, 2000.0), description="load power range of the quasi-static table (the flown inspection: 630-1760 W)")
+    share_points: int = pydantic.Field(10, ge=4, le=40, description="battery-share points of the quasi-static table")
+    load_points: int = pydantic.Field(9, ge=4, le=40)
+    soc_points: int = pydantic.Field(4, ge=4, le=20)
+    dp_soc_points: int = pydantic.Field(61, ge=5, le=1001)
+    jit: bool = pydantic.Field(True, description="compile the MPC's model sensitivities (C compiler)")
 
     @pydantic.model_validator(mode="after")
     def _check(self) -> "Options":
@@ -80,19 +99,7 @@ class Options(pydantic.BaseModel):
         return self
 
 
-def held(topo: topologies.Topology, refs: dict, load_power: float, opt: Options, points: int = 8):
-    """The steady state at ``load_power`` [W], the rectifier side at ``input_reference_v`` by the throttle: reached
-    by continuation from a constant-current load (from the default guess the P/v load falls to v_dc -> inf)."""
-    solve = lambda load, guess=None: topo.steady_state(  # noqa: E731
-        {"throttle_cmd": 0.3, **refs}, {"load_current": 0.0, "load_power": 0.0, **load}, soc=opt.soc0,
-        targets={"input_voltage": opt.input_reference_v}, solve_for=["throttle_cmd"], guess=guess)
-    point = solve({"load_current": 15.0})
-    for p in np.linspace(15.0 * opt.start_bus_v, load_power, points):
-        point = solve({"load_power": float(p)}, point.states)
-    return point
-
-
-def _laws(name: str, hardware, opt: Options, start, ref0: float):
+def _laws(name: str, hardware, opt: Options, start, ref0: float, model, objective, mission: harness.Mission):
     """The controller ``name`` as laws and the host law whose step time is reported."""
     throttle = mpc.bus_pid({**hardware, "bus": hardware["bus_in"]}, start, opt.input_reference_v, "input_voltage")
     design = loops.load_sharing_design(hardware["converter"], hardware["bus_dc"], hardware["rig"], CONVERTERS,
@@ -101,18 +108,22 @@ def _laws(name: str, hardware, opt: Options, start, ref0: float):
     laws = [throttle, loops.load_sharing_controller(design, hardware["rig"], CONVERTERS, reference, ref0)]
     if name == "pid":
         return laws, None
-    follower = PowerFollower(Schedule(soc_low=opt.soc_min + 0.1), opt.rules_period_s, opt.reference_v,
-                             gain=opt.rules_gain_v_per_a,
-                             limits=(opt.bus_min_v, opt.bus_max_v), output="sharing_reference")
-    return laws + [follower.law(name)], name
+    if name == "rules":
+        follower = PowerFollower(Schedule(soc_low=opt.soc_min + 0.1), opt.rules_period_s, opt.reference_v,
+                                 gain=opt.rules_gain_v_per_a,
+                                 limits=(opt.bus_min_v, opt.bus_max_v), output="sharing_reference")
+        return laws + [follower.law(name)], name
+    return laws + [mpc.energy_manager(name, model, objective, opt, mission, mission.forecast(),
+                                      "sharing_reference")], name
 
 
-def _run(name: str, hardware, opt: Options, topo, plant, mission: harness.Mission):
+def _run(name: str, hardware, opt: Options, topo, plant, mission: harness.Mission, model, objective):
     conv, bus = hardware["converter"], hardware["bus_dc"]
     load = float(np.median(mission.power))
     ref0 = rigs.converter_reference(conv, bus, opt.start_bus_v, load / opt.start_bus_v / CONVERTERS)
-    start = held(topo, {f"converter_ref_{k}": ref0 for k in range(1, CONVERTERS + 1)}, load, opt)
-    laws, timed = _laws(name, hardware, opt, start, ref0)
+    start = units.held(topo, {f"converter_ref_{k}": ref0 for k in range(1, CONVERTERS + 1)}, load, opt.soc0,
+                       opt.input_reference_v, opt.start_bus_v)
+    laws, timed = _laws(name, hardware, opt, start, ref0, model, objective, mission)
     x0 = {**start.states, "bus_voltage_measured": start.outputs["bus_voltage"]}
     run = harness.fly(plant, x0, laws, mission, {**start.inputs, **({"sharing_reference": opt.reference_v} if timed else {})},
                       step=hardware["rig"].sample_time,
@@ -126,6 +137,16 @@ def _run(name: str, hardware, opt: Options, topo, plant, mission: harness.Missio
                  "realtime_x": simulated / max(run.settings["run_s"], 1e-9)}
 
 
+def quasi_static(topo, hardware, opt: Options) -> tuple[QuasiStaticModel, float]:
+    """The energy managers' model of the semi-active unit (:func:`.units.semi_active`) and its build time [s]."""
+    grid = Grid(np.linspace(0.0, opt.share_max, opt.share_points), np.linspace(*opt.table_load_w, opt.load_points),
+                np.linspace(0.1, 1.0, opt.soc_points))
+    began = time.perf_counter()
+    unit = units.semi_active(topo, hardware, CONVERTERS, opt.input_reference_v, opt.start_bus_v)
+    model = QuasiStaticModel.build(unit, hardware, grid, opt.sample_s, opt.jit)
+    return model, time.perf_counter() - began
+
+
 @register("mpc_semi_active", options=Options, hardware=HARDWARE)
 def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
     """The semi-active unit through a flown mission under the thesis' loops and the rule-based power follower."""
@@ -137,31 +158,48 @@ def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
         mission = mpc.flown_mission(hardware, opt.flown, opt.flown_duration_s, opt.conversion_efficiency)
     if opt.duration_s:
         mission = mission.shortened(min(opt.duration_s, mission.duration))
+    model, built, objective = None, {}, mpc.objective_of(hardware, opt)
+    if set(opt.controllers) & set(MANAGERS):
+        with ctx.stage("quasi-static table"):
+            model, build_s = quasi_static(topo, hardware, opt)
+        built = {"model_build_s": build_s, **{f"model_fit_error_{k}": v for k, v in model.fit_error.items()}}
     ctx.record_solver("simulate", method="backward_euler", step_s=hardware["rig"].sample_time, newton_iterations=8)
     rows, runs = [], {}
     with ctx.stage("missions"):
         for name in ctx.progress(opt.controllers, description="runs"):
-            runs[name], figures = _run(name, hardware, opt, topo, plant, mission)
+            runs[name], figures = _run(name, hardware, opt, topo, plant, mission, model, objective)
             rows.append({"mission": mission.name, "controller": name, **figures})
     table = pd.DataFrame(rows)
     metrics = {f"{r['mission']}_{r['controller']}_{k}": float(r[k]) for r in table.to_dict("records") for k in KEYS}
+    metrics.update(built)
     figure = mpc.time_series(f"Mission {mission.name} on the semi-active unit", runs,
                              (("bus_voltage", "bus voltage [V]"), ("input_voltage", "rectifier-side voltage [V]")),
                              every=100)
     return StudyResult(metrics=metrics, tables={"comparison": table}, figures={"time_series": figure},
-                       notes=[_note(table, hardware, opt)])
+                       notes=[_note(table, hardware, opt, built)])
 
 
-def _note(table: pd.DataFrame, hardware, opt: Options) -> str:
+def _note(table: pd.DataFrame, hardware, opt: Options, built: dict) -> str:
     step = 1e3 * hardware["rig"].sample_time
     lines = [f"The semi-active unit ({CONVERTERS} converters, {opt.reference_v:g} V bus) on the full plant, backward "
              f"Euler at {step:g} ms (the sharing PI's sample time). A run that ends early names its event and its "
              "figures cover the part flown; speed is simulated time over the compiled loop's wall time (the "
-             "machine's load shifts it).", "",
-             "| controller | fuel g | final SoC | equiv. fuel g | bus RMS err V | violation s | first violation | "
-             "event | simulated s | run s | x real time |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "machine's load shifts it). Equivalent fuel values the SoC spent at "
+             f"{opt.soc_value_kg:g} kg per unit SoC; the pid row's step time is the compiled loop's per step."]
+    if built:
+        errors = ", ".join(f"{k.removeprefix('model_fit_error_')} {v:.3g}" for k, v in built.items()
+                           if k.startswith("model_fit_error_"))
+        lines += ["", f"MPC (horizon {opt.horizon} steps of {opt.sample_s:g} s) and DP plan the battery share on the "
+                      f"unit's quasi-static table ({opt.share_points} x {opt.load_points} x {opt.soc_points} steady "
+                      f"states, built in {built['model_build_s']:.1f} s; largest fit errors (SI): {errors}) and "
+                      "write the sharing PI's reference that holds it, offset-free from the measured battery current "
+                      f"(gain {opt.tracking_gain:g})."]
+    lines += ["", "| controller | fuel g | final SoC | equiv. fuel g | bus RMS err V | violation s | first violation | "
+                  "event | step median ms | step p99 ms | simulated s | run s | x real time |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table.to_dict("records"):
         lines.append(f"| {r['controller']} | {r['fuel_g']:.1f} | {r['final_soc']:.3f} | {r['equiv_fuel_g']:.1f} | "
                      f"{r['bus_rms_error_v']:.2f} | {r['violation_s']:.1f} | {r['first_violation'] or '-'} | "
-                     f"{r['event'] or '-'} | {r['simulated_s']:.0f} | {r['run_s']:.1f} | {r['realtime_x']:.0f} |")
+                     f"{r['event'] or '-'} | {r['step_median_ms']:.3f} | {r['step_p99_ms']:.3f} | "
+                     f"{r['simulated_s']:.0f} | {r['run_s']:.1f} | {r['realtime_x']:.0f} |")
     return "\n".join(lines)
