@@ -401,19 +401,3 @@ def test_the_study_flies_an_optimised_mission_and_its_constant_speed_twin():
         kind.Options(optimised=["dash"], trajectory={"mission": "dash"})
     with pytest.raises(ValueError, match="nodes"):
         kind.Options(optimised=["dash"], trajectory={"nodes": 1})
-
-
-def test_the_semi_active_study_flies_its_loops_and_the_rules_through_a_flown_mission():
-    from hybriddesign.studies.kinds import mpc_semi_active as kind
-    from hybriddesign.studies.registry import RunContext, Study
-
-    hardware = {r: L(*p.split("/")) for r, p in kind.HARDWARE.items()}
-    opt = kind.Options(flown="dash", flown_duration_s=1.0, duration_s=3.0, reference_v=23.0)
-    result = kind.mpc_semi_active(Study("t", "mpc_semi_active", opt, hardware), RunContext())
-    m, table = result.metrics, result.tables["comparison"].set_index("controller")
-    for c in kind.CONTROLLERS:
-        assert m[f"flown_dash_{c}_completed"] == 1.0 and m[f"flown_dash_{c}_fuel_g"] > 0, table.loc[c, "event"]
-        assert m[f"flown_dash_{c}_realtime_x"] > 0
-    assert m["flown_dash_rules_final_soc"] < 0.8  # the follower hands the battery its share from the start
-    with pytest.raises(ValueError, match="inside the bus band"):
-        kind.Options(reference_v=30.0)

@@ -89,7 +89,7 @@ class Unit:
     nominal_voltage: float
 
 
-def _point(unit: Unit, current: float, power: float, soc: float,
+def steady_point(unit: Unit, current: float, power: float, soc: float,
            guess: Mapping[str, float] | None) -> dict[str, float]:
     """The steady state with the battery giving ``current`` at load ``power`` (``unit.solve_for`` solved)."""
     start = guess or unit.start(current, power, soc)
@@ -119,7 +119,7 @@ def steady_table(unit: Unit, hardware: Mapping, grid: Grid) -> dict[str, np.ndar
                 point = None
                 for start in ([guess] if guess else []) + [None]:
                     try:
-                        point = _point(unit, current, float(power), float(soc), start)
+                        point = steady_point(unit, current, float(power), float(soc), start)
                         break
                     except RuntimeError:
                         continue
@@ -143,8 +143,8 @@ def fill(values: np.ndarray, axis_values: np.ndarray) -> np.ndarray:
         ok = np.isfinite(column)
         found = np.flatnonzero(ok)
         if found.size < 2:
-            raise ValueError(f"quasi-static table: fewer than 2 steady states at load index {j}, SoC index {s}: "
-                             "widen the share grid or lower the load grid")
+            raise ValueError(f"quasi-static table: fewer than 2 steady states at load index {j}, SoC index {s} on "
+                             f"the share grid {[round(float(v), 4) for v in x]}: widen the share grid or lower the load grid")
         missing = np.flatnonzero(~ok)
         column[missing] = np.interp(x[missing], x[ok], column[ok])
         for end, (a, b) in ((x[missing] < x[found[0]], found[:2]), (x[missing] > x[found[-1]], found[-2:])):

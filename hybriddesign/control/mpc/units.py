@@ -39,11 +39,16 @@ def held(topo: Topology, references: Mapping[str, float], load_power: float, soc
          bus_voltage: float, points: int = 8) -> SteadyState:
     """The semi-active steady state at ``load_power`` [W], converter ``references`` given, the rectifier side at
     ``input_voltage`` by the throttle: reached by continuation from a 15 A constant-current load at about
-    ``bus_voltage`` (from the default guess the P/v load falls to v_dc -> inf)."""
+    ``bus_voltage`` (from the default guess the P/v load falls to v_dc -> inf; if the first step fails from the
+    topology's guess, again with the DC side at ``bus_voltage`` and each converter at its reference)."""
     solve = lambda load, guess=None: topo.steady_state(  # noqa: E731
         {"throttle_cmd": 0.3, **references}, {"load_current": 0.0, "load_power": 0.0, **load}, soc=soc,
         targets={"input_voltage": input_voltage}, solve_for=["throttle_cmd"], guess=guess)
-    point = solve({"load_current": 15.0})
+    try:
+        point = solve({"load_current": 15.0})
+    except RuntimeError:  # from the DC side where the references put it, not the topology's nominal guess
+        point = solve({"load_current": 15.0}, {"v_dc": bus_voltage, **{
+            n.replace("converter_ref_", "v_converter_"): v for n, v in references.items()}})
     for p in np.linspace(15.0 * bus_voltage, load_power, points):
         point = solve({"load_power": float(p)}, point.states)
     return point

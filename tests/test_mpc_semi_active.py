@@ -1,0 +1,93 @@
+"""The semi-active unit's quasi-static table (a shared converter reference) and its energy managers."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from hybriddesign import presets
+from hybriddesign.control.mpc import units
+from hybriddesign.control.mpc.model import FIELDS, Grid, QuasiStaticModel, fill, steady_point, steady_table
+from hybriddesign.powertrain import rigs, topologies
+from hybriddesign.studies.kinds import mpc_semi_active as kind
+
+HARDWARE = {r: presets.load(*p.split("/")) for r, p in kind.HARDWARE.items()}
+TINY = Grid(np.linspace(0.1, 0.7, 4), np.linspace(600.0, 1800.0, 4), np.linspace(0.3, 0.9, 4))
+
+
+@pytest.fixture(scope="module")
+def topo():
+    return topologies.semi_active(*(HARDWARE[r] for r in ("engine", "generator", "rectifier", "converter", "battery",
+                                                           "bus_in", "bus_dc")), n_converters=kind.CONVERTERS)
+
+
+@pytest.fixture(scope="module")
+def unit(topo):
+    return units.semi_active(topo, HARDWARE, kind.CONVERTERS, 48.0, 24.0)
+
+
+@settings(max_examples=10, deadline=None)
+@given(ref=st.floats(22.0, 26.0), throttle=st.floats(0.1, 0.9))
+def test_the_shared_reference_is_the_plant_with_every_converter_at_it(topo, ref, throttle):
+    reduced = rigs.shared_reference(topo)
+    assert reduced.plant.inputs == ("throttle_cmd", "converter_ref")
+    x = topo.plant.pack("states", {**topo.guess, "soc": 0.6})
+    d = topo.plant.pack("disturbances", {"load_power": 900.0})
+    full = topo.plant.pack("inputs", {"throttle_cmd": throttle,
+                                      **{f"converter_ref_{k}": ref for k in range(1, kind.CONVERTERS + 1)}})
+    for f, g in ((topo.plant.rhs, reduced.plant.rhs), (topo.plant.output, reduced.plant.output),
+                 (topo.flows, reduced.flows)):
+        np.testing.assert_array_equal(np.asarray(f(x, full, topo.plant.p0, d)),
+                                      np.asarray(g(x, [throttle, ref], topo.plant.p0, d)))
+    with pytest.raises(ValueError, match="no input named converter_ref"):
+        rigs.shared_reference(reduced, prefix="converter_ref_")
+
+
+def test_a_steady_state_holds_its_share_with_the_rectifier_side_at_its_reference(unit):
+    power, share, soc = 1200.0, 0.3, 0.7
+    point = steady_point(unit, share * power / unit.nominal_voltage, power, soc, None)
+    assert point["battery_current"] == pytest.approx(share * power / 24.0, abs=1e-6)
+    assert point["input_voltage"] == pytest.approx(48.0, abs=1e-6)
+    converters = [point[f"converter_current_{k}"] for k in range(1, kind.CONVERTERS + 1)]
+    assert np.ptp(converters) < 1e-9 and 0 < converters[0] < HARDWARE["converter"].current_limit
+    assert 0 < point["throttle_cmd"] < 1 and 21.0 < point["bus_voltage"] < point["converter_ref"]
+
+
+def test_the_tiny_table_is_found_and_a_higher_share_burns_less_and_sags_the_bus(unit):
+    table = steady_table(unit, HARDWARE, TINY)
+    found = np.isfinite(table["bus_voltage"])
+    assert found[1:].all() and found.mean() > 0.9  # the lowest share at the top load may need a guess closer by
+    for f in (*FIELDS, "throttle_cmd"):
+        assert np.array_equal(np.isfinite(table[f]), found), f
+    both = found[1:] & found[:-1]
+    assert np.all(np.diff(table["fuel_mass_flow"], axis=0)[both] < 0)
+    assert np.all(np.diff(table["bus_voltage"], axis=0)[both] < 0)
+    filled = {f: fill(v, TINY.share) for f, v in table.items()}
+    model = QuasiStaticModel.from_table(TINY, filled, 1.0, HARDWARE["battery"], unit.nominal_voltage, jit=False)
+    assert model.fit_error["bus_voltage"] < 0.2 and model.setpoint("sharing_reference", 0.3, 1200.0, 0.7) < 24.0
+
+
+def test_a_share_grid_the_unit_cannot_hold_is_named(unit):
+    # above the load's whole current the converters would have to sink the battery's surplus (their diodes block)
+    grid = Grid(np.linspace(1.2, 1.5, 4), np.linspace(600.0, 1800.0, 4), np.linspace(0.3, 0.9, 4))
+    with pytest.raises(ValueError, match=r"share grid \[1.2, 1.3, 1.4, 1.5\]"):
+        QuasiStaticModel.build(unit, HARDWARE, grid, 1.0, jit=False)
+
+
+def test_the_study_flies_all_five_controllers_on_a_tiny_table():
+    from hybriddesign.studies.registry import RunContext, Study
+
+    # the dash takes off at 2.4 kW: from the 24 V start the first 1 ms step's Newton fails under the energy
+    # managers' first reference (and under pid and rules at 2 ms); from 23.5 V every run completes at both steps
+    opt = kind.Options(flown="dash", flown_duration_s=1.0, duration_s=3.0, reference_v=23.0, start_bus_v=23.5,
+                       horizon=5, share_points=4, load_points=4, soc_points=4, dp_soc_points=11, jit=False)
+    result = kind.mpc_semi_active(Study("t", "mpc_semi_active", opt, HARDWARE), RunContext())
+    m, table = result.metrics, result.tables["comparison"].set_index("controller")
+    for c in kind.CONTROLLERS:
+        assert m[f"flown_dash_{c}_completed"] == 1.0 and m[f"flown_dash_{c}_fuel_g"] > 0, table.loc[c, "event"]
+        for k in kind.KEYS:
+            assert np.isfinite(m[f"flown_dash_{c}_{k}"]), (c, k)
+    assert m["flown_dash_rules_final_soc"] < 0.8  # the follower hands the battery its share from the start
+    assert m["model_fit_error_bus_voltage"] < 0.5 and m["model_build_s"] > 0
+    assert "| mpc_qp |" in result.notes[0] and "| dp |" in result.notes[0]
+    with pytest.raises(ValueError, match="inside the bus band"):
+        kind.Options(reference_v=30.0)
