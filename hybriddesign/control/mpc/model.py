@@ -1,4 +1,4 @@
-"""The energy manager's prediction model: the passive power unit quasi-static, SoC the one state.
+"""The energy manager's prediction model: a power unit quasi-static, SoC the one state.
 
 Why not the full plant at a coarse step: its engine speed, generator current, bus and
 battery-polarisation states have time constants from microseconds to tens of seconds.
@@ -13,9 +13,12 @@ So the model is the plant's own steady states (``Topology.steady_state``, every 
 from ``models/`` through the plant) tabulated over the decision, the load and SoC:
 
 - decision ``a``: the battery's share of the load, battery current ``i_b = a P / V_n`` at
-  load power ``P`` and the bus's nominal voltage ``V_n``. In the passive unit the battery
-  sits behind its blocking diode (sec. 5.1), so ``a >= 0``; the generator carries the rest;
-- at each ``(a, P, SoC)``: the throttle that holds it, fuel flow, bus voltage, engine
+  load power ``P`` and the bus's nominal voltage ``V_n``. In both units the battery sits
+  behind its blocking diode (sec. 5.1, fig. 5.2), so ``a >= 0``; the generator carries the rest;
+- the unit (:class:`Unit`, built in :mod:`.units`) names what its steady state solves to hold
+  the share: the throttle in the passive unit; in the semi-active one the throttle (holding
+  the rectifier side at its reference) and the converters' one shared reference;
+- at each ``(a, P, SoC)``: the inputs that hold it, fuel flow, bus voltage, engine
   speed, generator current and the engine's torque margin (full-throttle torque at that
   speed, eq. 3.37, minus the generator's shaft torque, eq. 3.55); nan where the unit has
   no such steady state, filled by linear extrapolation along the share so the torque
@@ -24,13 +27,15 @@ from ``models/`` through the plant) tabulated over the decision, the load and So
   :data:`DEGREES`; CasADi expressions, so Jacobians are exact and a 50-step stage costs
   microseconds: CasADi's B-spline interpolants took 10 ms for the same, compiled or not).
   :attr:`QuasiStaticModel.fit_error` is the largest error on the points found; on the
-  study's 10 x 9 x 4 grid it was 0.45 % of the fuel flow, 0.2 V, 29 rpm and 0.27 A;
+  passive study's 10 x 9 x 4 grid it was 0.45 % of the fuel flow, 0.2 V, 29 rpm and 0.27 A, on
+  the semi-active one's 0.46 %, 0.12 V, 6.6 rpm and 0.21 A;
 - the throttle itself (steep where the engine saturates) from a B-spline of its table,
   called once per sample to apply a plan;
 - SoC moves linearly in the decision: ``soc_k+1 = soc_k - h a_k P_k / (V_n Q)`` (eq. 3.87).
 
 The energy manager applies its plan's first share as the bus voltage that holds it (the
-set-point of the damping-optimum bus PID under it), or as its throttle directly; SoC
+set-point of the damping-optimum bus PID under it, or of the semi-active unit's load-sharing
+PI), or as its throttle directly; SoC
 feedback corrects the model's error at the next sample.
 """
 

@@ -1,4 +1,5 @@
-"""Study kind ``mpc_semi_active``: the semi-active power unit through a flown mission, by the thesis' loops and the rules.
+"""Study kind ``mpc_semi_active``: the semi-active power unit through a flown mission, by the thesis' loops, the
+rules and the energy-management MPC and DP.
 
 The full semi-active plant (``topologies.semi_active``, fig. 3.50, 5.2: the engine-generator and
 bridge on the rectifier capacitor, four buck converters as closed-loop lags (eq. 4.8) behind
@@ -12,7 +13,12 @@ as the passive unit's energy managers are. Controllers:
   holding the bus at ``reference_v``; the battery carries load only below its diode onset;
 - ``rules``: the SoC-scheduled power follower (:mod:`hybriddesign.control.rules`) over the
   sharing PI: it moves the PI's bus reference within the bus band so that the battery carries
-  its scheduled share of the load current (the converters' current share).
+  its scheduled share of the load current (the converters' current share);
+- ``mpc_qp``, ``mpc_nl``, ``dp``: the passive kind's LTV-MPC, SQP NMPC and DP
+  (:func:`.mpc.energy_manager`) on this unit's quasi-static table (:func:`.units.semi_active`: its
+  steady states with the rectifier side at ``input_reference_v`` and the converters' shared
+  reference solved for each battery share, load and SoC), writing the sharing PI's reference
+  that holds the planned share, offset-free from the measured battery current.
 
 The run starts at the steady state of the mission's median load (its hover) with the bus at
 ``start_bus_v`` and the battery idle (the take-off's first samples have no steady state so). The simulation step is the sharing
