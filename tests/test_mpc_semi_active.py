@@ -87,7 +87,7 @@ def test_the_study_flies_all_five_controllers_on_a_tiny_table():
         for k in kind.KEYS:
             assert np.isfinite(m[f"flown_dash_{c}_{k}"]), (c, k)
     assert m["flown_dash_rules_final_soc"] < 0.8  # the follower hands the battery its share from the start
-    assert m["model_fit_error_bus_voltage"] < 0.5 and m["model_build_s"] > 0
+    assert m["model_fit_error_bus_voltage"] < 0.5 and m["model_build_s"] > 0 and m["dp_grid_error_g"] >= 0
     assert "| mpc_qp |" in result.notes[0] and "| dp |" in result.notes[0]
     with pytest.raises(ValueError, match="inside the bus band"):
         kind.Options(reference_v=30.0)

@@ -35,7 +35,7 @@ import pandas as pd
 import pydantic
 
 from hybriddesign.control import loops
-from hybriddesign.control.mpc import units
+from hybriddesign.control.mpc import dp, units
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.rules import PowerFollower, Schedule
 from hybriddesign.mission import segments as sg
@@ -168,7 +168,9 @@ def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
     if set(opt.controllers) & set(MANAGERS):
         with ctx.stage("quasi-static table"):
             model, build_s = quasi_static(topo, hardware, opt)
-        built = {"model_build_s": build_s, **{f"model_fit_error_{k}": v for k, v in model.fit_error.items()}}
+        _, grid_error = dp.grid_error(*mpc.dp_problem(model, objective, opt, mission.forecast(), mission))
+        built = {"model_build_s": build_s, "dp_grid_error_g": 1e3 * grid_error,
+                 **{f"model_fit_error_{k}": v for k, v in model.fit_error.items()}}
     ctx.record_solver("simulate", method="backward_euler", step_s=hardware["rig"].sample_time, newton_iterations=8)
     rows, runs = [], {}
     with ctx.stage("missions"):
@@ -197,7 +199,8 @@ def _note(table: pd.DataFrame, hardware, opt: Options, built: dict) -> str:
                            if k.startswith("model_fit_error_"))
         lines += ["", f"MPC (horizon {opt.horizon} steps of {opt.sample_s:g} s) and DP plan the battery share on the "
                       f"unit's quasi-static table ({opt.share_points} x {opt.load_points} x {opt.soc_points} steady "
-                      f"states, built in {built['model_build_s']:.1f} s; largest fit errors (SI): {errors}) and "
+                      f"states, built in {built['model_build_s']:.1f} s; largest fit errors (SI): {errors}; DP grid "
+                      f"error {built['dp_grid_error_g']:.3f} g) and "
                       "write the sharing PI's reference that holds it, offset-free from the measured battery current "
                       f"(gain {opt.tracking_gain:g})."]
     lines += ["", "| controller | fuel g | final SoC | equiv. fuel g | bus RMS err V | violation s | first violation | "
