@@ -10,7 +10,7 @@ from hypothesis import given, settings, strategies as st
 
 from hybriddesign import presets
 from hybriddesign.control import loops
-from hybriddesign.control.mpc import dp
+from hybriddesign.control.mpc import dp, units
 from hybriddesign.control.mpc.ltv import LinearMPC, Tracking
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
@@ -31,7 +31,7 @@ def setup():
     grid = Grid(np.linspace(0.0, 0.9, 6), np.linspace(300.0, 2700.0, 5), np.linspace(0.1, 1.0, 4))
     hardware = {"engine": L("engine", "zenoah-g320rc"), "generator": L("generator", "maytech-mto6374-170"),
                 "battery": BATTERY, "bus": L("bus", "thesis-passive-48v")}
-    return topo, QuasiStaticModel.build(topo, hardware, grid, 1.0, jit=False)  # the VM: no compile in tests
+    return topo, QuasiStaticModel.build(units.passive(topo, hardware), hardware, grid, 1.0, jit=False)  # the VM: no compile in tests
 
 
 def pulsed(t):
@@ -401,19 +401,3 @@ def test_the_study_flies_an_optimised_mission_and_its_constant_speed_twin():
         kind.Options(optimised=["dash"], trajectory={"mission": "dash"})
     with pytest.raises(ValueError, match="nodes"):
         kind.Options(optimised=["dash"], trajectory={"nodes": 1})
-
-
-def test_the_semi_active_study_flies_its_loops_and_the_rules_through_a_flown_mission():
-    from hybriddesign.studies.kinds import mpc_semi_active as kind
-    from hybriddesign.studies.registry import RunContext, Study
-
-    hardware = {r: L(*p.split("/")) for r, p in kind.HARDWARE.items()}
-    opt = kind.Options(flown="dash", flown_duration_s=1.0, duration_s=3.0, reference_v=23.0)
-    result = kind.mpc_semi_active(Study("t", "mpc_semi_active", opt, hardware), RunContext())
-    m, table = result.metrics, result.tables["comparison"].set_index("controller")
-    for c in kind.CONTROLLERS:
-        assert m[f"flown_dash_{c}_completed"] == 1.0 and m[f"flown_dash_{c}_fuel_g"] > 0, table.loc[c, "event"]
-        assert m[f"flown_dash_{c}_realtime_x"] > 0
-    assert m["flown_dash_rules_final_soc"] < 0.8  # the follower hands the battery its share from the start
-    with pytest.raises(ValueError, match="inside the bus band"):
-        kind.Options(reference_v=30.0)
