@@ -320,7 +320,7 @@ def test_the_study_scores_every_controller_under_the_issues_keys():
 
 def test_a_flown_missions_hovers_stretch_to_the_asked_length():
     from hybriddesign.mission import segments as sg
-    from hybriddesign.studies.kinds.mpc import stretched
+    from hybriddesign.studies.kinds.flown import stretched
 
     plan = sg.load("inspection")
     length = lambda p: 0.005 * sum(n for *_, n in sg.plan(p, 0.005))  # noqa: E731
@@ -358,7 +358,7 @@ def test_a_sampled_mission_is_held_from_zero_and_bad_samples_are_named():
 
 def test_a_hover_reference_slows_to_the_longer_hover_and_keeps_its_path():
     from hybriddesign.mission import segments as sg
-    from hybriddesign.studies.kinds.mpc import hovers_slowed, stretched
+    from hybriddesign.studies.kinds.flown import hovers_slowed, stretched
 
     plan, step = sg.load("inspection"), 0.05
     longer = stretched(plan, 600.0, step)

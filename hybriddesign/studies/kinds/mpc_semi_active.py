@@ -5,7 +5,7 @@ The full semi-active plant (``topologies.semi_active``, fig. 3.50, 5.2: the engi
 bridge on the rectifier capacitor, four buck converters as closed-loop lags (eq. 4.8) behind
 blocking diodes, the 6S battery behind its diode on the 24 V bus) with the load-sharing rig's
 bus-voltage sensor, flies a mission of ``hybriddesign/data/missions`` flown by the 6-DOF model
-(:func:`.mpc.flown_mission`, hovers stretched) through :mod:`hybriddesign.sim.harness`, scored
+(:func:`.flown.flown_mission`, hovers stretched) through :mod:`hybriddesign.sim.harness`, scored
 as the passive unit's energy managers are. Controllers:
 
 - ``pid``: the thesis' loops: the rectifier-side voltage PID on the throttle (the sec. 5.3
@@ -42,7 +42,7 @@ from hybriddesign.mission import segments as sg
 from hybriddesign.models import battery as bat
 from hybriddesign.powertrain import rigs, topologies
 from hybriddesign.sim import harness
-from hybriddesign.studies.kinds import mpc
+from hybriddesign.studies.kinds import flown, mpc
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
 
 HARDWARE = {"engine": "engine/zenoah-g320rc", "generator": "generator/maytech-mto6374-170",
@@ -161,7 +161,7 @@ def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
                                                             "bus_in", "bus_dc")), n_converters=CONVERTERS)
     plant = rigs.with_sensor_lags(topo.plant, {"bus_voltage": hardware["rig"].sensor_lag})
     with ctx.stage("6-DOF flight"):
-        mission = mpc.flown_mission(hardware, opt.flown, opt.flown_duration_s, opt.conversion_efficiency)
+        mission = flown.flown_mission(hardware, opt.flown, opt.flown_duration_s, opt.conversion_efficiency)
     if opt.duration_s:
         mission = mission.shortened(min(opt.duration_s, mission.duration))
     model, built, objective = None, {}, mpc.objective_of(hardware, opt)
