@@ -41,6 +41,7 @@ FUEL_SCALE = 1e-3  # kg: the objective's unit for the solver
 SOC_SCALE = 0.01  # SoC variables in percent
 NL = len(LIMITS)
 OSQP_SETTINGS = {"verbose": False, "eps_abs": 1e-4, "eps_rel": 1e-4, "polishing": False, "max_iter": 4000}
+OSQP_INFTY = 1e30  # osqp.constant("OSQP_INFTY"): bounds beyond are infinite
 EQUILIBRATION = 10  # Ruiz iterations of the one equilibration (as OSQP's default scaling)
 
 
@@ -194,27 +195,26 @@ class EnergyQP:
         np.multiply(qp.A.data, self.A_scale, out=s.A.data)
         np.multiply(qp.q, self.cost * self.D, out=s.q)
         np.multiply(qp.u, self.E, out=s.u)
-        if self.solver is None:
+        np.minimum(s.u, OSQP_INFTY, out=s.u)  # OSQP's infinity, as its setup and update clip u
+        update = self.solver is not None
+        if not update:
             self.solver = osqp.OSQP()
             self.solver.setup(s.P, s.q, s.A, s.l, s.u, **self.settings)
-        else:
-            self.solver.update(q=s.q, u=s.u, Px=s.P.data, Ax=s.A.data)  # l is constant
+        x, y = None, None
         if warm is not None:
-            x, y = np.divide(warm, self.D, out=self.warm_x), None
+            x = np.divide(warm, self.D, out=self.warm_x)
             if self.duals is not None:
                 y = np.multiply(self.duals, self.cost, out=self.warm_y)
                 y /= self.E
-            self.solver.warm_start(x=x, y=y)
-        res = self.solver.solve(raise_error=False)
-        status = str(res.info.status)
-        ok = status in ("solved", "solved inaccurate") and res.x is not None and np.isfinite(res.x).all()
+        x, y, info = osqp_solve(self.solver, s if update else None, x, y)
+        ok = info.status in ("solved", "solved inaccurate") and np.isfinite(x).all()
         self.duals = None
         if ok:
-            self.duals = np.multiply(self.E, res.y, out=self.last_duals)
+            self.duals = np.multiply(self.E, y, out=self.last_duals)
             self.duals /= self.cost
-        return (self.D * res.x if ok else None), {"status": status, "success": ok, "iterations": int(res.info.iter),
-                                                  "objective": float(res.info.obj_val) / self.cost,
-                                                  "solve_s": float(res.info.run_time)}
+        return (self.D * x if ok else None), {"status": info.status, "success": ok, "iterations": int(info.iter),
+                                              "objective": float(info.obj_val) / self.cost,
+                                              "solve_s": float(info.run_time)}
 
     def _scales(self, qp: QP) -> None:
         """The fixed scales from ``qp``: variables ``D``, rows ``E``, cost; per-entry factors of ``P`` and ``A``."""
@@ -235,6 +235,27 @@ class EnergyQP:
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shares and slacks of a solution."""
         return z[:self.n], z[self.n:]
+
+
+def osqp_solve(solver: osqp.OSQP, qp: QP | None, x: np.ndarray | None, y: np.ndarray | None
+               ) -> tuple[np.ndarray, np.ndarray, Any]:
+    """``solver`` (set up) through its C extension object: ``qp``'s ``q, u, P, A`` values handed over if
+    given (``l`` constant, ``u`` within OSQP's infinity), warm-started from ``x`` and ``y`` if given,
+    solved; the solution, its duals and the C solver's info (``status``, ``iter``, ``obj_val``, ``run_time``).
+
+    osqp 1.x's ``OSQP.update/warm_start/solve`` make the same C calls with the same values, plus
+    ~40 us a QP here (a tenth of the step): ``update`` re-clips ``l, u`` to OSQP's infinity, looking
+    the constant up through an import, and copies into a derivative cache; ``solve`` copies the info
+    into a namespace through ``getattr`` of every field."""
+    c = solver._solver
+    if qp is not None:
+        c.update_data_vec(q=qp.q, l=None, u=qp.u)
+        c.update_data_mat(P_x=qp.P.data, P_i=None, A_x=qp.A.data, A_i=None)
+    if x is not None or y is not None:
+        c.warm_start(x, y)
+    c.solve()
+    solution = c.solution
+    return solution.x, solution.y, c.info
 
 
 def equilibrate(P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, iterations: int, bounds: tuple = (1e-4, 1e4)
