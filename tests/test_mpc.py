@@ -59,6 +59,8 @@ def test_bad_arguments_are_named(setup):
         QuasiStaticModel.from_table(model.grid, model.table, 0.0, BATTERY, 48.0)
     with pytest.raises(ValueError, match="horizon"):
         LinearMPC(model, Objective(soc_value=0.3), 1, pulsed)
+    with pytest.raises(ValueError, match="SoC floor block = 0"):
+        EnergyQP(model, Objective(soc_value=0.3), 5, block=0)
     with pytest.raises(ValueError, match="bus_min"):
         Objective(soc_value=0.3, bus_min=60.0)
     with pytest.raises(ValueError, match="qp_solver"):
@@ -103,7 +105,9 @@ def test_closed_loop_plans_do_not_move_with_the_osqp_tolerance_and_no_qp_falls_b
 
 def test_a_closed_loop_plans_bit_for_bit_as_recorded(setup):
     """50 steps of the co-state MPC: the digest of every applied share and kept plan, recorded before the
-    QP step's Python overhead was cut; any change to the numbers handed to OSQP changes it."""
+    QP step's Python overhead was cut; any change to the numbers handed to OSQP changes it. Re-recorded
+    for the SoC floor in blocks of 5 (qp.py's doc; OSQP's path, not the QP, changed): mpc_vs_pid's
+    equivalent fuel moved by at most 1.6e-4 g, no violation, still below PID and rules."""
     _, model = setup
     law, soc, digest = LinearMPC(model, Objective(soc_value=0.3), 20, pulsed, end=1200.0), 0.8, hashlib.sha256()
     for t in range(50):
@@ -111,7 +115,7 @@ def test_a_closed_loop_plans_bit_for_bit_as_recorded(setup):
         _, diagnostics = law(float(t), {"soc": soc, "load_power": load})
         digest.update(np.float64(diagnostics["share"]).tobytes() + law.plan.tobytes())
         soc = model.soc_next(soc, diagnostics["share"], load)
-    assert digest.hexdigest() == "57581d5fc4adf0dd1e983aa03c0fdf4e68f839b618a9336634ae64c563fd45cb"
+    assert digest.hexdigest() == "1b0271225cee70ef7f660a7e7a67bc5837db567e97435be7d735184dd020f354"
 
 
 def test_the_in_place_qp_update_equals_a_fresh_build(setup):
@@ -191,14 +195,35 @@ def test_the_terminal_soc_is_worth_its_costate_to_the_missions_end(setup):
                                                                                      rel=1e-9)
 
 
-def test_the_duals_move_one_step_on_with_the_plan(setup):
+def test_the_solution_and_duals_move_one_step_on_with_the_plan(setup):
     _, model = setup
-    qp_, n = EnergyQP(model, Objective(soc_value=0.3), 4), 4
-    qp_.duals = np.arange((NL + 3) * n, dtype=float)
-    limits, rest = qp_.duals[:NL * n].reshape(n, NL).copy(), qp_.duals[NL * n:].reshape(3, n).copy()
-    qp_.shift()
-    np.testing.assert_array_equal(qp_.duals[:NL * n].reshape(n, NL), limits[[1, 2, 3, 3]])  # per step: NL rows
-    np.testing.assert_array_equal(qp_.duals[NL * n:].reshape(3, n), rest[:, [1, 2, 3, 3]])  # floor, bounds, slacks
+    qp_, n = EnergyQP(model, Objective(soc_value=0.3), 7, block=3), 7  # drops at the ends of steps 2 and 5
+    qp_.build(0.8, np.full(n, 1500.0), np.full(n, 0.2), np.full(n, 0.3), 0.3)
+    qp_.duals = np.arange((NL + 3) * n + 2, dtype=float)
+    limits, rest = qp_.duals[:NL * n].reshape(n, NL).copy(), qp_.duals[NL * n:].copy()
+    z = np.r_[np.arange(2.0 * n), -1.0, -2.0]
+    warm = qp_.shift(z)
+    later = [1, 2, 3, 4, 5, 6, 6]
+    np.testing.assert_array_equal(warm[:2 * n], np.r_[z[:n][later], z[n:2 * n][later]])  # shares, slacks
+    np.testing.assert_allclose(warm[2 * n:], np.cumsum(qp_.c * warm[:n])[[2, 5]] / 0.01)  # c constant: same load
+    np.testing.assert_array_equal(qp_.duals[:NL * n].reshape(n, NL), limits[later])  # per step: NL rows
+    np.testing.assert_array_equal(qp_.duals[NL * n:], np.r_[rest[:3 * n].reshape(3, n)[:, later].ravel(), rest[-2:]])
+
+
+@pytest.mark.parametrize("block", [1, 3, 8])
+def test_the_blocked_soc_floor_states_the_fully_condensed_qp(setup, block):
+    """Same shares as the dense lower triangle (block = horizon), with a floor that binds every row (soft: slacks)."""
+    _, model = setup
+    settings, load = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 100000}, pulsed(np.arange(8.0))[0]
+    shares = []
+    for b in (block, 8):
+        qp_ = EnergyQP(model, Objective(soc_value=0.3), 8, settings=settings, block=b)
+        qp, _ = qp_.build(0.8, load, 0.8 - 4e-4 * np.arange(1, 9), np.full(8, 0.4), 0.4)
+        z, info = qp_.solve(qp)
+        assert info["success"], info
+        assert np.all(qp_.unpack(z)[1] > 0.01)  # each step's slack carries its floor row
+        shares.append(qp_.unpack(z)[0])
+    np.testing.assert_allclose(shares[0], shares[1], atol=1e-6)
 
 
 def _plant_share(model, setpoint, offset, load, soc):

@@ -22,7 +22,7 @@ from hybriddesign.control.mpc.model import SETPOINTS, QuasiStaticModel
 from hybriddesign.control.mpc.objective import Objective
 from hybriddesign.control.mpc.qp import FUEL_SCALE, QP, EnergyQP, solve_cvxpy  # QP, solve_cvxpy: also the bus layer's
 
-__all__ = ["QP", "Forecast", "LinearMPC", "READS", "Tracking", "shifted", "solve_cvxpy"]
+__all__ = ["QP", "Forecast", "LinearMPC", "READS", "Tracking", "solve_cvxpy"]
 
 Forecast = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]  # times -> (load power [W], height [m])
 READS = ("soc", "load_power", "battery_current")
@@ -179,15 +179,9 @@ class LinearMPC:
 
     def shift(self, warm: Any) -> Any:
         """The last solution moved one step on: the next call's warm start (the QP's duals with it)."""
-        self.qp.shift()
-        return shifted(warm, self.horizon)
+        return self.qp.shift(warm)
 
     def law(self, name: str = "mpc_qp") -> HostLaw:
         """This controller as a host law at the model's step, reading SoC and the present load."""
         return HostLaw(name, self.model.h, READS, (self.output,), self)
 
-
-def shifted(z: np.ndarray, n: int) -> np.ndarray:
-    """A QP solution moved one step on (each block's last entry repeated): the next warm start."""
-    blocks = z.reshape(2, n)
-    return np.concatenate([blocks[:, 1:], blocks[:, -1:]], axis=1).ravel()

@@ -1,16 +1,24 @@
 """The energy manager's QP: the quasi-static problem linearised along a plan, solved by OSQP.
 
 The SoC dynamics are linear and exact in the share (``soc_k+1 = soc_k - c_k a_k``), so SoC
-is condensed out: the variables are ``z = [a_0..a_N-1, e_0..e_N-1]`` (battery shares, one
-normalised slack per step) and the SoC at step ``k`` is ``soc_0 - sum_j<k c_j a_j``. Rows:
-the limits of :meth:`~.objective.Objective.limit_rows` linearised in the share at the
-plan (each in its own unit; their SoC dependence evaluated along the plan's SoC path,
-re-linearised every call), the SoC floor with the landing reserve (lower-triangular in
-the shares), and bounds. Cost: the step fuel to second order in the share (its SoC
+is condensed out of the cost: the variables are ``z = [a_0..a_N-1, e_0..e_N-1, d_0..d_B-1]``
+(battery shares, one normalised slack per step, the SoC drop in percent to the end of each
+block of :data:`SOC_BLOCK` steps but the last) and the SoC at step ``k`` is
+``soc_0 - sum_j<k c_j a_j``. Rows: the limits of :meth:`~.objective.Objective.limit_rows`
+linearised in the share at the plan (each in its own unit; their SoC dependence evaluated
+along the plan's SoC path, re-linearised every call), the SoC floor with the landing reserve,
+the block drops' chain ``d_m = d_m-1 + sum_(j in block m) c_j a_j`` and bounds. Floor row
+``k`` of block ``m`` is ``d_m-1 + sum_(j in block m, j <= k) c_j a_j - e_k <= soc_0 - floor_k``:
+the constraints of the fully condensed floor, a dense lower triangle (1275 of 2125 entries of
+``A`` at 50 steps), in 1107 entries. Cost: the step fuel to second order in the share (its SoC
 dependence to first order, through the condensed SoC), the SoC value, effort on share
 changes, a trust term around the plan, the slacks (linear and a small quadratic term).
-Condensing removes the chain of SoC equalities, along which ADMM iterates converged
-slowly (hundreds of iterations). The sparsity pattern is fixed, so every QP after the
+Measured at 50 steps, pulsed mission (``benchmarks/mpc.py``): blocks of 5 take 35 ADMM
+iterations a QP on average (p90 50; median 25, OSQP's first check), the full triangle 42
+(p90 75), each iteration and the refactorisation on an update cheaper; blocks of 10 take 36,
+of 25 38; the chain of every step's SoC (blocks of 1) 37, with plans at ``eps`` 1e-4 further
+from those at 1e-7 (1.0e-3 against 0.7e-3 for the triangle, 20 steps; blocks of 5: 0.97e-3).
+The sparsity pattern is fixed, so every QP after the
 first updates OSQP's ``P, A, q, u`` values in place (``l`` is constant) and warm-starts from
 the last solution, primal and dual, shifted one step (:meth:`EnergyQP.shift`): without the duals
 OSQP restarts them from the last QP's unshifted rows and, at the flat optimum of the co-state's
@@ -43,6 +51,7 @@ NL = len(LIMITS)
 OSQP_SETTINGS = {"verbose": False, "eps_abs": 1e-4, "eps_rel": 1e-4, "polishing": False, "max_iter": 4000}
 OSQP_INFTY = 1e30  # osqp.constant("OSQP_INFTY"): bounds beyond are infinite
 EQUILIBRATION = 10  # Ruiz iterations of the one equilibration (as OSQP's default scaling)
+SOC_BLOCK = 5  # steps per block of the SoC floor rows (module doc)
 
 
 @dataclass
@@ -79,14 +88,19 @@ class EnergyQP:
     The QP's arrays are preallocated: :meth:`build` rewrites only the entries that change
     (through the patterns' index maps) and returns the same :class:`QP` every call.
     ``settings`` override :data:`OSQP_SETTINGS`; OSQP's own ``scaling`` is always off (the
-    QP reaches it equilibrated once, module doc).
+    QP reaches it equilibrated once, module doc). ``block`` is the steps per block of the SoC
+    floor rows (module doc; ``block >= horizon``: the fully condensed floor).
     """
 
     def __init__(self, model: QuasiStaticModel, objective: Objective, horizon: int, trust: float = 1e-4,
-                 slack_curvature: float = 1.0, settings: Mapping[str, Any] | None = None) -> None:
+                 slack_curvature: float = 1.0, settings: Mapping[str, Any] | None = None, block: int = SOC_BLOCK
+                 ) -> None:
         if not (isinstance(horizon, int) and horizon >= 2):
             raise ValueError(f"horizon = {horizon!r}, expected an integer >= 2")
         self.model, self.objective, self.n, self.trust = model, objective, horizon, float(trust)
+        if not (isinstance(block, int) and block >= 1):
+            raise ValueError(f"SoC floor block = {block!r}, expected an integer >= 1")
+        self.block = block
         self.slack_curvature = float(slack_curvature)
         self.bounds = (float(model.grid.share[0]), float(model.grid.share[-1]))
         self.settings = {**OSQP_SETTINGS, **dict(settings or {}), "scaling": 0}
@@ -110,38 +124,51 @@ class EnergyQP:
         return ca.vertcat(ga, ga * a - g, curvature, fa - curvature * a, ca.jacobian(fuel, s))
 
     def _patterns(self) -> None:
-        n, k = self.n, np.arange(self.n)
+        """The fixed patterns of ``A`` and ``P``; the places in ``A`` of the SoC entries, which change (shares'
+        indices ``soc_shares``, signs ``soc_signs``): the floor rows' within their block, the chain's."""
+        n, k, block = self.n, np.arange(self.n), self.block
+        self.nb = nb = (n - 1) // block  # drop variables: the ends of every block but the last
         limit_rows = NL * k[:, None] + np.arange(NL)[None, :]
-        lower = np.tril_indices(n)  # floor row k: shares j <= k
-        rows = [limit_rows.ravel(), limit_rows.ravel(), NL * n + lower[0], NL * n + k, (NL + 1) * n + k,
-                (NL + 2) * n + k]
-        cols = [np.repeat(k, NL), np.repeat(n + k, NL), lower[1], n + k, k, n + k]
-        self.lower = lower
-        self.A_pattern = Pattern(np.concatenate(rows), np.concatenate(cols), ((NL + 3) * n, 2 * n))
-        self.P_pattern = Pattern(np.r_[k, k[:-1], n + k], np.r_[k, k[1:], n + k], (2 * n, 2 * n))
+        fk, fj = np.tril_indices(n)
+        within = fj // block == fk // block
+        fk, fj = fk[within], fj[within]  # floor row k: shares j <= k of k's block
+        later = k[k >= block]  # floor rows after the first block: their block's start drop
+        cj, m = np.arange(nb * block), np.arange(nb)  # chain row m: block m's shares
+        floor, chain, drops = NL * n, (NL + 3) * n, 2 * n
+        rows = [limit_rows.ravel(), limit_rows.ravel(), floor + fk, chain + cj // block, floor + k, floor + later,
+                (NL + 1) * n + k, (NL + 2) * n + k, chain + m, chain + m[1:]]
+        cols = [np.repeat(k, NL), np.repeat(n + k, NL), fj, cj, n + k, drops + later // block - 1, k, n + k,
+                drops + m, drops + m[:-1]]
+        self.soc_shares, self.soc_signs = np.r_[fj, cj], np.r_[np.ones(fj.size), -np.ones(cj.size)]
+        self.A_values_const = np.r_[np.zeros(self.soc_shares.size), -np.ones(n), np.ones(later.size + 2 * n + nb),
+                                    -np.ones(m[1:].size)]
+        self.A_pattern = Pattern(np.concatenate(rows), np.concatenate(cols), ((NL + 3) * n + nb, 2 * n + nb))
+        self.P_pattern = Pattern(np.r_[k, k[:-1], n + k], np.r_[k, k[1:], n + k], (2 * n + nb, 2 * n + nb))
 
     def _buffers(self, stage: ca.Function) -> None:
         """The QP's arrays with their constant entries, the places of the changing ones, and the
         stage Function's zero-copy call on the plan, load and SoC path buffers."""
         n, o, nl = self.n, self.objective, NL * self.n
         at = self.A_pattern.at
-        self.A_at = np.r_[at[:nl], at[2 * nl:2 * nl + self.lower[0].size]]  # changing: limit rows' ga, floor's c
-        A = self.A_pattern.fill(np.r_[np.zeros(nl), -np.ones(nl), np.zeros(self.lower[0].size), -np.ones(n),
-                                      np.ones(2 * n)])
+        self.A_at = np.r_[at[:nl], at[2 * nl:2 * nl + self.soc_shares.size]]  # changing: limit rows' ga, SoC's c
+        A = self.A_pattern.fill(np.r_[np.zeros(nl), -np.ones(nl), self.A_values_const])
         effort = np.full(n, 4.0 * o.effort)  # effort sum (a_k - a_k-1)^2: 2 effort D'D
         effort[-1] = 2.0 * o.effort
         self.effort = effort
         P = self.P_pattern.fill(np.r_[effort, np.full(n - 1, -2.0 * o.effort),
                                       np.full(n, self.slack_curvature * o.slack_weight)] / FUEL_SCALE)
         self.diagonal_at = self.P_pattern.at[:n]
-        lo = np.r_[np.full((NL + 1) * n, -np.inf), np.full(n, self.bounds[0]), np.zeros(n)]
-        hi = np.r_[np.zeros((NL + 1) * n), np.full(n, self.bounds[1]), np.full(n, np.inf)]
-        q = np.r_[np.zeros(n), np.full(n, o.slack_weight / FUEL_SCALE)]
+        lo = np.r_[np.full((NL + 1) * n, -np.inf), np.full(n, self.bounds[0]), np.zeros(n + self.nb)]
+        hi = np.r_[np.zeros((NL + 1) * n), np.full(n, self.bounds[1]), np.full(n, np.inf), np.zeros(self.nb)]
+        q = np.r_[np.zeros(n), np.full(n, o.slack_weight / FUEL_SCALE), np.zeros(self.nb)]
         self.data = QP(P, q, A, lo, hi)
         self.u_limits = hi[:nl].reshape(n, NL).T  # a view: limit row (i, k) is hi[NL k + i]
         self.share, self.load, self.soc = np.zeros(n), np.zeros(n), np.zeros(n + 1)
         self.c, self.later_fs, self.temp = np.zeros(n), np.zeros(n), np.zeros(n)  # later_fs[-1] stays 0
         self.A_values = np.zeros(self.A_at.size)
+        self.warm, self.c_next = np.zeros(2 * n + self.nb), np.zeros(n)
+        self.warm_head, self.warm_drops = self.warm[:2 * n].reshape(2, n), self.warm[2 * n:]
+        self.block_ends = slice(self.block - 1, self.nb * self.block, self.block)
         self.out = np.zeros((n, 2 * NL + 3))  # column-major (2 NL + 3, n), as CasADi writes it
         self.buffer, self.evaluate = stage.buffer()
         for i, arg in enumerate((self.share, self.load, self.soc[:-1])):
@@ -165,8 +192,10 @@ class EnergyQP:
         out = self.out.T
         curvature, fuel_share, fuel_soc = out[2 * NL], out[2 * NL + 1], out[2 * NL + 2]
         self.A_values[:nl].reshape(n, NL)[:] = self.out[:, :NL]  # ga: the first NL n places of A_at (step-major)
-        np.take(c, self.lower[1], out=self.A_values[nl:])
-        self.A_values[nl:] /= SOC_SCALE
+        soc_values = self.A_values[nl:]
+        np.take(c, self.soc_shares, out=soc_values)
+        soc_values *= self.soc_signs
+        soc_values /= SOC_SCALE
         qp.A.data[self.A_at] = self.A_values
         self.u_limits[:] = out[NL:2 * NL]
         self.fuel_soc = fuel_soc
@@ -225,16 +254,29 @@ class EnergyQP:
         self.scaled = QP(qp.P.copy(), qp.q.copy(), qp.A.copy(), self.E * qp.l, qp.u.copy())
         self.warm_x, self.warm_y, self.last_duals = np.zeros(qp.q.size), np.zeros(qp.u.size), np.zeros(qp.u.size)
 
-    def shift(self) -> None:
-        """The last duals moved one step on, each row block's last step repeated (with the plan's shift)."""
+    def shift(self, z: np.ndarray) -> np.ndarray:
+        """The solution ``z`` moved one step on: shares and slacks with their last step repeated, the block
+        drops those of the shifted shares at the last build's ``c`` shifted; the next warm start (a buffer of
+        this object, overwritten by the next call). The last duals move with it, in place (each row
+        block's last step repeated, the chain's as they are)."""
+        n, head, c, t = self.n, self.warm_head, self.c_next, self.temp
+        blocks = z[:2 * n].reshape(2, n)
+        head[:, :-1] = blocks[:, 1:]
+        head[:, -1] = blocks[:, -1]
+        if self.nb:
+            c[:-1] = self.c[1:]
+            c[-1] = self.c[-1]
+            np.multiply(c, head[0], out=t)
+            np.add.accumulate(t, out=t)
+            np.divide(t[self.block_ends], SOC_SCALE, out=self.warm_drops)
         if self.duals is not None:
-            n = self.n
-            limits, rest = self.duals[:NL * n].reshape(n, NL), self.duals[NL * n:].reshape(3, n)
+            limits, rest = self.duals[:NL * n].reshape(n, NL), self.duals[NL * n:(NL + 3) * n].reshape(3, n)
             limits[:-1], rest[:, :-1] = limits[1:].copy(), rest[:, 1:].copy()
+        return self.warm
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Shares and slacks of a solution."""
-        return z[:self.n], z[self.n:]
+        return z[:self.n], z[self.n:2 * self.n]
 
 
 def osqp_solve(solver: osqp.OSQP, qp: QP | None, x: np.ndarray | None, y: np.ndarray | None
