@@ -222,7 +222,7 @@ class EnergyQP:
         s = self.scaled
         np.multiply(qp.P.data, self.P_scale, out=s.P.data)
         np.multiply(qp.A.data, self.A_scale, out=s.A.data)
-        np.multiply(qp.q, self.cost * self.D, out=s.q)
+        np.multiply(qp.q, self.q_scale, out=s.q)
         np.multiply(qp.u, self.E, out=s.u)
         np.minimum(s.u, OSQP_INFTY, out=s.u)  # OSQP's infinity, as its setup and update clip u
         update = self.solver is not None
@@ -246,9 +246,10 @@ class EnergyQP:
                                               "solve_s": float(info.run_time)}
 
     def _scales(self, qp: QP) -> None:
-        """The fixed scales from ``qp``: variables ``D``, rows ``E``, cost; per-entry factors of ``P`` and ``A``."""
+        """The fixed scales from ``qp``: variables ``D``, rows ``E``, cost; per-entry factors of ``q``, ``P`` and ``A``."""
         self.D, self.E, self.cost = equilibrate(qp.P, qp.q, qp.A, EQUILIBRATION)
         columns = [np.repeat(np.arange(m.shape[1]), np.diff(m.indptr)) for m in (qp.P, qp.A)]
+        self.q_scale = self.cost * self.D
         self.P_scale = self.cost * self.D[qp.P.indices] * self.D[columns[0]]
         self.A_scale = self.E[qp.A.indices] * self.D[columns[1]]
         self.scaled = QP(qp.P.copy(), qp.q.copy(), qp.A.copy(), self.E * qp.l, qp.u.copy())
