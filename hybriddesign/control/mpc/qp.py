@@ -18,16 +18,16 @@ iterations a QP on average (p90 50; median 25, OSQP's first check), the full tri
 (p90 75), each iteration and the refactorisation on an update cheaper; blocks of 10 take 36,
 of 25 38; the chain of every step's SoC (blocks of 1) 37, with plans at ``eps`` 1e-4 further
 from those at 1e-7 (1.0e-3 against 0.7e-3 for the triangle, 20 steps; blocks of 5: 0.97e-3).
-The sparsity pattern is fixed, so every QP after the
-first updates OSQP's ``P, A, q, u`` values in place (``l`` is constant) and warm-starts from
-the last solution, primal and dual, shifted one step (:meth:`EnergyQP.shift`): without the duals
-OSQP restarts them from the last QP's unshifted rows and, at the flat optimum of the co-state's
-terminal value, takes twice the iterations. The rows' magnitudes differ by design (battery, engine and bus voltage
+The sparsity pattern is fixed, so every QP after the first updates OSQP's ``P, A, q, u``
+values in place (``l`` is constant) and warm-starts from the last solution, primal and dual,
+shifted one step (:meth:`EnergyQP.shift`): without the duals OSQP restarts them from the
+last QP's unshifted rows and, at the flat optimum of the co-state's terminal value, takes
+twice the iterations. The rows' magnitudes differ by design (battery, engine and bus voltage
 set the limits' share derivatives), so the QP is equilibrated (:func:`equilibrate`) once, on
 the first QP, and every QP is handed to OSQP in those fixed scales with OSQP's own scaling
 off: OSQP re-runs its equilibration on every ``P``/``A`` update otherwise (half its time at
-50 steps), and without any equilibration most of a hover's QPs end at ``max_iter``.
-One zero-copy call of a compiled CasADi Function mapped over the horizon gives every step's
+50 steps), and without any equilibration most of a hover's QPs end at ``max_iter``. One
+zero-copy call of a compiled CasADi Function mapped over the horizon gives every step's
 limit rows, fuel derivatives and curvature; the build writes only the changing entries of
 preallocated arrays through the patterns' index maps.
 """
