@@ -8,7 +8,7 @@ from hybriddesign import presets
 from hybriddesign.control.mpc import units
 from hybriddesign.control.mpc.model import FIELDS, Grid, QuasiStaticModel, fill, steady_point, steady_table
 from hybriddesign.powertrain import rigs, topologies
-from hybriddesign.studies.kinds import mpc_semi_active as kind
+from hybriddesign.studies.kinds import mpc, mpc_semi_active as kind
 
 HARDWARE = {r: presets.load(*p.split("/")) for r, p in kind.HARDWARE.items()}
 TINY = Grid(np.linspace(0.1, 0.7, 4), np.linspace(600.0, 1800.0, 4), np.linspace(0.3, 0.9, 4))
@@ -76,9 +76,8 @@ def test_a_share_grid_the_unit_cannot_hold_is_named(unit):
 def test_the_study_flies_all_five_controllers_on_a_tiny_table():
     from hybriddesign.studies.registry import RunContext, Study
 
-    # the dash takes off at 2.4 kW: from the 24 V start the first 1 ms step's Newton fails under the energy
-    # managers' first reference (and under pid and rules at 2 ms); from 23.5 V every run completes at both steps
-    opt = kind.Options(flown="dash", flown_duration_s=1.0, duration_s=3.0, reference_v=23.0, start_bus_v=23.5,
+    # the dash takes off at 2.4 kW from the default 24 V start (test_the_take_off_step_is_solved_again_...)
+    opt = kind.Options(flown="dash", flown_duration_s=1.0, duration_s=3.0, reference_v=23.0,
                        horizon=5, share_points=4, load_points=4, soc_points=4, dp_soc_points=11, jit=False)
     result = kind.mpc_semi_active(Study("t", "mpc_semi_active", opt, HARDWARE), RunContext())
     m, table = result.metrics, result.tables["comparison"].set_index("controller")
@@ -91,3 +90,17 @@ def test_the_study_flies_all_five_controllers_on_a_tiny_table():
     assert "| mpc_qp |" in result.notes[0] and "| dp |" in result.notes[0]
     with pytest.raises(ValueError, match="inside the bus band"):
         kind.Options(reference_v=30.0)
+
+
+def test_the_take_off_step_newton_misses_from_its_extrapolated_start_is_solved_again_from_its_state(topo):
+    # the dash's 2.4 kW take-off from the 24 V start held at its median load, the sharing PI at 2 ms: the first step
+    # sags the bus to the battery diode's onset; Newton from that step's increment extrapolated cycles across the
+    # diode (scaled residual 2.9 after 8 iterations), from the second step's own state it converges in 3
+    hardware = {**HARDWARE, "rig": HARDWARE["rig"].replace(sample_time=2e-3)}
+    plant = rigs.with_sensor_lags(topo.plant, {"bus_voltage": hardware["rig"].sensor_lag})
+    mission = mpc.flown_mission(hardware, "dash", 1.0, 0.75).shortened(3.0)  # held at its 1.44 kW median
+    opt = kind.Options(flown="dash", reference_v=23.0, controllers=["pid"])
+    run, figures = kind._run("pid", hardware, opt, topo, plant, mission, None, None)
+    assert run.completed and run.settings["retried_steps"] == 1 and run.settings["residual_max"] < 1e-6
+    after = run.frame.loc[0.004]  # the four converters' 25 A each fall short of the 2.4 kW: the battery's diode conducts
+    assert 22.0 < after["bus_voltage"] < 23.3 and after["battery_current"] > 10.0

@@ -67,44 +67,92 @@ class HostSampler:
 
 
 def roll_out(step_fn: ca.Function, carry0: np.ndarray, w: np.ndarray, n_steps: int, t: np.ndarray,
-              healthy: Callable[[np.ndarray], bool], sampler: HostSampler | None = None):
-    """The steps in ``mapaccum`` chunks, stopping after a chunk that is not ``healthy``.
+             unhealthy: Callable[[np.ndarray], tuple[int, bool] | None], increment: slice,
+             sampler: HostSampler | None = None):
+    """The steps in ``mapaccum`` chunks, stopping after a chunk that is not healthy.
 
     Chunks are :data:`CHUNK_STEPS` long, or the host laws' common period when there are
-    host laws (``sampler`` samples them before each chunk). On a solver exception, that
-    chunk runs step by step up to the failure. Returns ``(logs, carry, events, kernel_s)``:
-    one log column per step done, the carry after the last, and the CPU seconds spent in
-    the compiled chunks (the rest of the roll-out is Python and copies).
+    host laws (``sampler`` samples them before each chunk). ``unhealthy(logs)`` names the first
+    log column that is not finite, converged and in range, and whether only its step's residual is
+    wrong: that step is solved again with Newton started from its initial state (the ``increment``
+    slice of the carry zeroed, :func:`_retried`) and the chunk goes on from it; a run whose steps all
+    converge is not touched. On a solver exception, that chunk runs step by step up to the failure.
+    Returns ``(logs, carry, events, kernel_s, retries)``: one log column per step done, the carry after
+    the last, the CPU seconds spent in the compiled chunks (the rest of the roll-out is Python and
+    copies) and the number of steps solved again.
     """
     size = min(sampler.period if sampler else CHUNK_STEPS, n_steps)
-    # Call through a buffer: arguments and results in numpy memory, no DM conversions.
-    # CasADi is column-major, so a C-order (steps, rows) array is the (rows, steps) matrix.
-    buffer, trigger = _chunk(step_fn, carry0.size, w.shape[0], size).buffer()
-    start, w_chunk, carries = carry0.copy(), np.empty((size, w.shape[0])), np.empty((size, carry0.size))
-    log = np.empty((size, step_fn.size1_out(1)))
-    for i, array in enumerate((start, w_chunk)):
-        buffer.set_arg(i, memoryview(array))
-    for i, array in enumerate((carries, log)):
-        buffer.set_res(i, memoryview(array))
-    logs, kernel_s = [], 0.0
+    chunk = _Chunk(step_fn, carry0.size, w, size)
+    start, logs, retries = carry0.copy(), [], 0
     for first in range(0, n_steps, size):
         event = sampler(first, start, w) if sampler else None
         if event is not None:
-            return (np.hstack(logs) if logs else np.zeros((step_fn.size1_out(1), 0))), start, [event], kernel_s
+            return _stacked(step_fn, logs), start, [event], chunk.kernel_s, retries
         done = min(size, n_steps - first)
-        w_chunk[:done] = w[:, first:first + done].T
-        w_chunk[done:] = w[:, n_steps - 1]  # padding after the end, discarded
-        started = time.process_time()
         try:
-            trigger()
+            log, carries = chunk(start, first, done)
         except RuntimeError:
-            return (*_step_by_step(step_fn, start.copy(), w, first, first + done, t, logs), kernel_s)
-        kernel_s += time.process_time() - started
-        start[:] = carries[done - 1]  # the carry after the last real step
-        logs.append(log[:done].T.copy())
-        if not healthy(logs[-1]):
+            return (*_step_by_step(step_fn, start.copy(), w, first, first + done, t, logs), chunk.kernel_s, retries)
+        fault = unhealthy(log)
+        while fault is not None and fault[1]:  # a step that did not converge from its extrapolated start
+            n = fault[0]
+            carry, column = _retried(step_fn, carries[:, n - 1] if n else start, w[:, first + n], increment)
+            if unhealthy(column[:, None]) is not None:  # the event stands
+                break
+            retries += 1
+            log, carries = np.c_[log[:, :n], column], np.c_[carries[:, :n], carry]  # copies: the buffer is reused
+            rest, rest_carries = chunk(carry, first + n + 1, done - n - 1)
+            log, carries = np.c_[log, rest], np.c_[carries, rest_carries]
+            fault = unhealthy(log)
+        start[:] = carries[:, done - 1]  # the carry after the last real step
+        logs.append(log)
+        if fault is not None:
             break
-    return np.hstack(logs), start, [], kernel_s
+    return np.hstack(logs), start, [], chunk.kernel_s, retries
+
+
+def _retried(step_fn: ca.Function, carry: np.ndarray, w: np.ndarray, increment: slice):
+    """One step from ``carry`` with the last increment zeroed: Newton from the step's initial state instead of the
+    linear extrapolation of the previous step, which after a jump (a load step, a controller's kick) may lie
+    outside Newton's basin. Returns the carry after it and its log column."""
+    cold = carry.copy()
+    cold[increment] = 0.0
+    nxt, log = step_fn(cold, w)
+    return np.asarray(nxt).ravel(), np.asarray(log).ravel()
+
+
+def _stacked(step_fn: ca.Function, logs: list[np.ndarray]) -> np.ndarray:
+    return np.hstack(logs) if logs else np.zeros((step_fn.size1_out(1), 0))
+
+
+class _Chunk:
+    """The compiled chunk called through a buffer: arguments and results in numpy memory, no DM conversions.
+
+    CasADi is column-major, so a C-order (steps, rows) array is the (rows, steps) matrix.
+    """
+
+    def __init__(self, step_fn: ca.Function, n_carry: int, w: np.ndarray, size: int) -> None:
+        self.buffer, self.trigger = _chunk(step_fn, n_carry, w.shape[0], size).buffer()
+        self.w, self.kernel_s = w, 0.0
+        self.start, self.w_chunk = np.empty(n_carry), np.empty((size, w.shape[0]))
+        self.carries, self.log = np.empty((size, n_carry)), np.empty((size, step_fn.size1_out(1)))
+        for i, array in enumerate((self.start, self.w_chunk)):
+            self.buffer.set_arg(i, memoryview(array))
+        for i, array in enumerate((self.carries, self.log)):
+            self.buffer.set_res(i, memoryview(array))
+
+    def __call__(self, carry: np.ndarray, first: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """Steps ``first`` to ``first + count`` from ``carry``: their log columns and the carry after each (a view
+        of the buffer, overwritten by the next call)."""
+        if count == 0:
+            return self.log[:0].T, self.carries[:0].T
+        self.start[:] = carry
+        self.w_chunk[:count] = self.w[:, first:first + count].T
+        self.w_chunk[count:] = self.w[:, -2]  # padding after the end, discarded
+        started = time.process_time()
+        self.trigger()
+        self.kernel_s += time.process_time() - started
+        return self.log[:count].T.copy(), self.carries[:count].T
 
 
 def _chunk(step_fn: ca.Function, n_carry: int, n_w: int, size: int) -> ca.Function:
@@ -131,7 +179,7 @@ def _step_by_step(step_fn, carry, w, first, last, t, logs):
         except RuntimeError as exc:
             event = Event(t[n], "solver", f"integrator failed on the step from t = {t[n]:.6g} s: "
                                           f"{str(exc).splitlines()[-1][:200]}")
-            return (np.hstack(logs) if logs else np.zeros((step_fn.size1_out(1), 0))), carry, [event]
+            return _stacked(step_fn, logs), carry, [event]
         logs.append(np.asarray(log))
         carry = np.asarray(nxt).ravel()
     return np.hstack(logs), carry, []

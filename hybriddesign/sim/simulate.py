@@ -31,7 +31,11 @@ out within a step instead of being resolved. Their Newton solve is CasADi's
 ``rootfinder`` (``newton_iterations=None``, iterates to tolerance) or a fixed number
 of Newton iterations unrolled into the expression graph (``newton_iterations=k``,
 needed for ``jit=True``). In both cases the residual of every step is checked, so
-an unconverged step is an event, not a silent error.
+an unconverged step is an event, not a silent error. Newton starts from the previous
+step's increment extrapolated (:func:`~hybriddesign.powertrain.discretise.newton_step`); after a
+jump (a load step, a controller's kick) that start may lie outside Newton's basin, so a step that
+does not converge is solved once more from its own initial state, and only if that fails too is
+it an event (``settings["retried_steps"]`` counts them; a run whose steps converge is not touched).
 
 Accuracy against the step size, on the stiff speed-loop test plant of ``tests/test_sim.py``
 (12 us and 0.12 ms bus modes, 10 ms PI, load and set-point steps), largest error over
@@ -87,7 +91,8 @@ class SimResult:
     ``frame``: DataFrame indexed by ``time_s`` with one column per state, input,
     disturbance and output (a name used twice gets its kind appended to the later
     one: ``level_output``). ``events``: empty for a complete run. ``settings``:
-    integrator, step, JIT status and compiler ``flags``, whether the compiled kernel came from the cache
+    integrator, step, JIT status and compiler ``flags``, steps solved again from their initial state
+    (``retried_steps``), whether the compiled kernel came from the cache
     (``kernel_cached``, ``None`` without JIT), build (with compilation) and run wall times [s], and a profile:
     ``instructions`` per step of the closed-loop kernel (``None`` unless compilable) and CPU seconds
     (:func:`cpu_s`) of building its expression (``trace_cpu_s``), of the cache look-up and compilation
@@ -371,8 +376,10 @@ def simulate(
     started, cpu = time.perf_counter(), cpu_s()
     w = np.vstack([channels, flags])
     sampler = HostSampler(plant, hosts, layout.channels, layout.host_ratios, measure, t) if hosts else None
-    logs, carry, events, kernel_cpu = roll_out(step_fn, carry0, w, n_steps, t,
-                                              _health_check(plant, limits, residual_limit), sampler)
+    head = len(plant.states) + len(layout.written) + sum(c.state_size for c in traced)
+    increment = slice(head, head + len(plant.states))  # the carry's last sub-step increment (Newton's start)
+    logs, carry, events, kernel_cpu, retries = roll_out(step_fn, carry0, w, n_steps, t,
+                                                       _health_check(plant, limits, residual_limit), increment, sampler)
     if sampler and not events:  # the last row shows the inputs sampled at its time, as every row does
         events = [e for e in [sampler(logs.shape[1], carry, w)] if e is not None]
     logs = np.hstack([logs, np.asarray(measure(carry, w[:, logs.shape[1]]))])
@@ -390,7 +397,8 @@ def simulate(
     settings = dict(method=method, step_s=step, substeps=substeps, newton_iterations=newton_iterations,
                     jit=jit and not notes, flags=list(build or []), kernel_cached=hit, build_s=built, run_s=run,
                     instructions=instructions, trace_cpu_s=traced_cpu, compile_cpu_s=compiled, run_cpu_s=run_cpu,
-                    kernel_cpu_s=kernel_cpu, residual_max=float(np.max(logs[-1])), notes=notes)
+                    kernel_cpu_s=kernel_cpu, residual_max=float(np.max(logs[-1])), retried_steps=retries,
+                    notes=notes)
     return SimResult(frame, events, settings, sampler.frames() if sampler else {})
 
 
@@ -409,15 +417,19 @@ def _check_arguments(plant, controllers, t_end, step, method, substeps) -> float
 
 
 def _health_check(plant: Plant, limits: Mapping[str, tuple[float, float]], residual_limit: float):
-    """A test on log columns ``[x; u; y; residual]``: all finite, converged and within ``limits``."""
+    """A test on log columns ``[x; u; y; residual]``: the first column not finite, converged and within ``limits``,
+    and whether only its step's residual is wrong (its state is healthy); None when every column is."""
     names = [*plant.states, *plant.inputs, *plant.outputs]
     bounds = [(names.index(n), lo, hi) for n, (lo, hi) in limits.items() if n in names]
 
-    def healthy(logs: np.ndarray) -> bool:
-        ok = np.all(np.isfinite(logs)) and np.all(logs[-1] <= residual_limit)
-        return bool(ok and all(np.all((logs[i] >= lo) & (logs[i] <= hi)) for i, lo, hi in bounds))
+    def unhealthy(logs: np.ndarray) -> tuple[int, bool] | None:
+        state = np.all(np.isfinite(logs[:-1]), axis=0)
+        for i, lo, hi in bounds:
+            state &= (logs[i] >= lo) & (logs[i] <= hi)
+        bad = np.flatnonzero(~(state & (logs[-1] <= residual_limit)))
+        return (int(bad[0]), bool(state[bad[0]])) if bad.size else None
 
-    return healthy
+    return unhealthy
 
 
 def _initial_carry(plant, x0, controllers, layout, channels0, u0, p, setpoints=()) -> np.ndarray:
