@@ -52,6 +52,14 @@ def test_a_steady_state_holds_its_share_with_the_rectifier_side_at_its_reference
     assert 0 < point["throttle_cmd"] < 1 and 21.0 < point["bus_voltage"] < point["converter_ref"]
 
 
+def test_a_start_beyond_full_throttle_is_named(topo):
+    # with the rectifier side at 48 V the engine reaches full throttle near 1.62 kW (measured: 0.92 at 1.60 kW)
+    refs = {f"converter_ref_{k}": rigs.converter_reference(HARDWARE["converter"], HARDWARE["bus_dc"], 24.0, 1650.0 / 96)
+            for k in range(1, kind.CONVERTERS + 1)}
+    with pytest.raises(RuntimeError, match=r"load_power = 1650 W needs throttle_cmd = 1\.2"):
+        units.held(topo, refs, 1650.0, 0.8, 48.0, 24.0)
+
+
 def test_the_tiny_table_is_found_and_a_higher_share_burns_less_and_sags_the_bus(unit):
     table = steady_table(unit, HARDWARE, TINY)
     found = np.isfinite(table["bus_voltage"])

@@ -40,7 +40,8 @@ def held(topo: Topology, references: Mapping[str, float], load_power: float, soc
     """The semi-active steady state at ``load_power`` [W], converter ``references`` given, the rectifier side at
     ``input_voltage`` by the throttle: reached by continuation from a 15 A constant-current load at about
     ``bus_voltage`` (from the default guess the P/v load falls to v_dc -> inf; if the first step fails from the
-    topology's guess, again with the DC side at ``bus_voltage`` and each converter at its reference)."""
+    topology's guess, again with the DC side at ``bus_voltage`` and each converter at its reference). RuntimeError
+    when the engine cannot hold that: no steady state, or one beyond full throttle (the solve does not bound it)."""
     solve = lambda load, guess=None: topo.steady_state(  # noqa: E731
         {"throttle_cmd": 0.3, **references}, {"load_current": 0.0, "load_power": 0.0, **load}, soc=soc,
         targets={"input_voltage": input_voltage}, solve_for=["throttle_cmd"], guess=guess)
@@ -51,6 +52,10 @@ def held(topo: Topology, references: Mapping[str, float], load_power: float, soc
             n.replace("converter_ref_", "v_converter_"): v for n, v in references.items()}})
     for p in np.linspace(15.0 * bus_voltage, load_power, points):
         point = solve({"load_power": float(p)}, point.states)
+    if not 0.0 <= point.inputs["throttle_cmd"] <= 1.0:
+        raise RuntimeError(f"held: load_power = {load_power:g} W needs throttle_cmd = {point.inputs['throttle_cmd']:.3g} "
+                           f"to hold the rectifier side at {input_voltage:g} V; expected a load the engine holds "
+                           "(throttle in [0, 1])")
     return point
 
 
