@@ -101,14 +101,15 @@ def test_the_study_flies_all_five_controllers_on_a_tiny_table():
 
 
 def test_the_take_off_step_newton_misses_from_its_extrapolated_start_is_solved_again_from_its_state(topo):
-    # the dash's 2.4 kW take-off from the 24 V start held at its median load, the sharing PI at 2 ms: the first step
-    # sags the bus to the battery diode's onset; Newton from that step's increment extrapolated cycles across the
-    # diode (scaled residual 2.9 after 8 iterations), from the second step's own state it converges in 3
+    # the dash's 2.4 kW take-off from the 24 V start held at its 1.44 kW median, the sharing PI at 2 ms: the first
+    # step sags the bus to 23.34 V, below the battery diode's 23.59 V onset; Newton from that increment extrapolated
+    # cycles across the diode's 5 mV knee (scaled residual 2.9 after 8 iterations), from the step's own state it
+    # converges in 3 (on main the run ends there)
     hardware = {**HARDWARE, "rig": HARDWARE["rig"].replace(sample_time=2e-3)}
     plant = rigs.with_sensor_lags(topo.plant, {"bus_voltage": hardware["rig"].sensor_lag})
     mission = mpc.flown_mission(hardware, "dash", 1.0, 0.75).shortened(3.0)  # held at its 1.44 kW median
     opt = kind.Options(flown="dash", reference_v=23.0, controllers=["pid"])
-    run, figures = kind._run("pid", hardware, opt, topo, plant, mission, None, None)
+    run, _ = kind._run("pid", hardware, opt, topo, plant, mission, None, None)
     assert run.completed and run.settings["retried_steps"] == 1 and run.settings["residual_max"] < 1e-6
     after = run.frame.loc[0.004]  # the four converters' 25 A each fall short of the 2.4 kW: the battery's diode conducts
     assert 22.0 < after["bus_voltage"] < 23.3 and after["battery_current"] > 10.0

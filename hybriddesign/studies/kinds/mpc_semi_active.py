@@ -21,8 +21,10 @@ as the passive unit's energy managers are. Controllers:
   that holds the planned share, offset-free from the measured battery current.
 
 The run starts at the steady state of the mission's median load (its hover) with the bus at
-``start_bus_v`` and the battery idle (the take-off's first samples have no steady state so). The simulation step is the sharing
-PI's sample time (the rig's); the speed of each run (``c_realtime_x``) is reported beside it.
+``start_bus_v`` and the battery idle (the take-off's first samples have no steady state so: with the rectifier
+side at 48 V the engine reaches full throttle near 1.6 kW), and jumps to the take-off's load at its first step.
+The simulation step is the sharing PI's sample time (the rig's); the speed of each run (``c_realtime_x``) is
+reported beside it.
 """
 
 from __future__ import annotations
