@@ -58,6 +58,7 @@ FIELDS = ("fuel_mass_flow", "bus_voltage", "speed_rpm", "generator_current", "to
 DEGREES = (4, 3, 2)  # polynomial degrees in share, load, SoC
 BUS_SETPOINTS = ("bus_reference", "sharing_reference")  # the bus PID's (passive) or the sharing PI's (semi-active)
 SETPOINTS = (*BUS_SETPOINTS, "throttle_cmd")  # what an energy manager may write
+TOLERANCE = 1e-6  # a table point's targets held to this (A, V), as the steady state's residual
 
 
 @dataclass(frozen=True)
@@ -80,10 +81,12 @@ class Unit:
     """A power unit as its table sees it: the steady states that hold a battery current.
 
     ``topology``'s steady state at each point solves ``solve_for`` (their values in ``inputs``,
-    which gives every input, start the search) so that the battery gives the point's current
-    and each of ``targets`` (output -> value) holds; ``start(current, power, soc)`` is the
-    first guess of a share sweep (states, and solved inputs if known); ``nominal_voltage`` [V]
-    turns a share into a current. :mod:`.units` builds the passive and semi-active ones.
+    which gives every input, start the search; ``ranges`` their physical ranges) so that the
+    battery gives the point's current and each of ``targets`` (output -> value) holds;
+    ``start(current, power, soc)`` is the first guess of a share sweep (states, and solved inputs
+    if known); ``nominal_voltage`` [V] turns a share into a current; ``onset(soc)`` is the
+    battery current [A] at its diode's onset (the table's share 0).
+    :mod:`.units` builds the passive and semi-active ones.
     """
 
     topology: Topology
@@ -92,6 +95,8 @@ class Unit:
     targets: Mapping[str, float]
     start: Callable[[float, float, float], Mapping[str, float]]
     nominal_voltage: float
+    ranges: Mapping[str, tuple[float, float]]
+    onset: Callable[[float], float]
 
 
 def steady_point(unit: Unit, current: float, power: float, soc: float,
@@ -105,13 +110,38 @@ def steady_point(unit: Unit, current: float, power: float, soc: float,
     return {**point.outputs, **point.states, **{n: point.inputs[n] for n in unit.solve_for}}
 
 
+def missed(unit: Unit, point: Mapping[str, float], current: float) -> str:
+    """Why ``point`` is not the steady state asked for at battery ``current`` ("" when it is): a target off
+    by more than :data:`TOLERANCE` or a solved input outside its range in ``unit.ranges``."""
+    wanted = {**unit.targets, "battery_current": current}
+    off = [f"{k} = {point[k]:.6g}, target {v:.6g}" for k, v in wanted.items() if not abs(point[k] - v) <= TOLERANCE]
+    out = [f"{n} = {point[n]:.4g} outside {lo:g}..{hi:g}" for n, (lo, hi) in unit.ranges.items()
+           if not lo <= point[n] <= hi]
+    return "; ".join(off + out)
+
+
+def table_current(unit: Unit, share: float, power: float, soc: float) -> float:
+    """The battery current [A] of a table point: ``share P / unit.nominal_voltage``, and at share 0 the
+    current at the battery diode's onset (``unit.onset``).
+
+    At zero current the steady state is not unique: any bus voltage above the onset blocks the
+    diode, and the smoothed diode never passes exactly zero. Share 0 is taken as its limit from
+    above: the bus at the onset (zero volts across the diode's smoothing, ``w ln 2 / R`` through
+    it: 0.07-0.12 A on the 12S pack, under 2 % of the load's current from 300 W), the engine
+    carrying the load. Its bus voltage is so the set-point below which the battery conducts.
+    """
+    return float(share * power / unit.nominal_voltage) if share > 0 else float(unit.onset(soc))
+
+
 def steady_table(unit: Unit, hardware: Mapping, grid: Grid) -> dict[str, np.ndarray]:
     """Each of :data:`FIELDS` and ``throttle_cmd`` on ``share x load x soc`` (nan where no steady state was found).
 
     ``hardware`` maps ``engine, generator`` to the topology's parameters (the torque margin's).
 
-    The battery current at share ``a`` and load ``P`` is ``a P / unit.nominal_voltage``. Each
-    search starts from the last point found along the share axis, else from ``unit.start``.
+    The battery current at each point is :func:`table_current`. Each search starts from the last
+    point found along the share axis, else from ``unit.start``; a point the solver returns is taken
+    only if it is the one asked for (:func:`missed`: at full throttle the engine map extrapolates
+    beyond 1, where the unit has no steady state).
     """
     states = [n for n in unit.topology.plant.states if n != "soc"]
     shape = (len(grid.share), len(grid.load), len(grid.soc))
@@ -120,14 +150,16 @@ def steady_table(unit: Unit, hardware: Mapping, grid: Grid) -> dict[str, np.ndar
         for s, soc in enumerate(grid.soc):
             guess = None
             for i, share in enumerate(grid.share):
-                current = float(share * power / unit.nominal_voltage)
+                current = table_current(unit, float(share), float(power), float(soc))
                 point = None
                 for start in ([guess] if guess else []) + [None]:
                     try:
                         point = steady_point(unit, current, float(power), float(soc), start)
-                        break
                     except RuntimeError:
                         continue
+                    if not missed(unit, point, current):
+                        break
+                    point = None
                 if point is None:
                     continue
                 guess = {n: point[n] for n in states}
@@ -163,6 +195,19 @@ def _basis(axes, share, load, soc):
     x = [2.0 * (v - a[0]) / (a[-1] - a[0]) - 1.0 for v, a in zip((share, load, soc), axes)]
     return [x[0] ** i * x[1] ** j * x[2] ** k for i in range(DEGREES[0] + 1) for j in range(DEGREES[1] + 1)
             for k in range(DEGREES[2] + 1)]
+
+
+def _known(name: str, battery: BatteryParams, nominal_voltage: float) -> Callable:
+    """The part of field ``name`` taken from the models, not fitted: for the bus voltage the battery's steady
+    terminal voltage at the share's current (eq. 3.86), which the bus follows behind the diode; else 0.
+
+    The OCV bends between the table's SoC points (fig. 4.22a) where a quadratic in SoC does not: fitted
+    whole, the bus voltage was 0.2 V off at a table point, through the pack and diode's 0.03 ohm 6 A or
+    0.4 of the share at 300 W; the rest (the diode's drop) is near constant.
+    """
+    if name != "bus_voltage":
+        return lambda share, load, soc: 0.0 * share
+    return lambda share, load, soc: bat.rint_voltage(battery, soc, share * load / nominal_voltage)
 
 
 @dataclass(frozen=True)
@@ -208,11 +253,12 @@ class QuasiStaticModel:
         symbolic = ca.vertcat(*_basis(axes, a, p, s))
         columns, errors = [], {}
         for f in FIELDS:
-            y = np.ravel(table[f])
+            known = _known(f, battery, nominal_voltage)
+            y = np.ravel(table[f] - known(*points))
             coefficients = np.linalg.lstsq(basis, y, rcond=None)[0]
             mask = np.ravel(found[f]) if found is not None else np.ones(y.size, bool)
             errors[f] = float(np.max(np.abs(basis @ coefficients - y)[mask]))
-            columns.append(ca.dot(ca.DM(coefficients), symbolic))
+            columns.append(ca.dot(ca.DM(coefficients), symbolic) + known(a, p, s))
         outputs = ca.Function("quasi_static", [a, p, s], [ca.vertcat(*columns)], ["share", "load", "soc"], ["y"])
         spline = ca.interpolant("throttle_cmd", "bspline", [list(map(float, x)) for x in axes],
                                 np.ravel(table["throttle_cmd"], order="F"))
