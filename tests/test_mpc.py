@@ -103,7 +103,8 @@ def test_closed_loop_plans_do_not_move_with_the_osqp_tolerance_and_no_qp_falls_b
 
 def test_a_closed_loop_plans_bit_for_bit_as_recorded(setup):
     """50 steps of the co-state MPC: the digest of every applied share and kept plan, recorded before the
-    QP step's Python overhead was cut; any change to the numbers handed to OSQP changes it."""
+    QP step's Python overhead was cut (again when the table's share 0 and bus-voltage fit changed); any change to the
+    numbers handed to OSQP changes it."""
     _, model = setup
     law, soc, digest = LinearMPC(model, Objective(soc_value=0.3), 20, pulsed, end=1200.0), 0.8, hashlib.sha256()
     for t in range(50):
@@ -111,7 +112,7 @@ def test_a_closed_loop_plans_bit_for_bit_as_recorded(setup):
         _, diagnostics = law(float(t), {"soc": soc, "load_power": load})
         digest.update(np.float64(diagnostics["share"]).tobytes() + law.plan.tobytes())
         soc = model.soc_next(soc, diagnostics["share"], load)
-    assert digest.hexdigest() == "57581d5fc4adf0dd1e983aa03c0fdf4e68f839b618a9336634ae64c563fd45cb"
+    assert digest.hexdigest() == "dcb4e86ac9de696c46f45fa56d91b0b8b4bf3b4d7e713bcc94d02b17e765bb3b"
 
 
 def test_the_in_place_qp_update_equals_a_fresh_build(setup):

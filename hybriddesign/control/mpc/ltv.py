@@ -31,14 +31,16 @@ READS = ("soc", "load_power", "battery_current")
 class Tracking:
     """A planned battery share applied offset-free: the model's set-point plus a learnt bias.
 
-    The fitted bus voltage is off the plant's by up to 0.2 V where the battery's OCV bends
-    between the table's SoC points; through the pack's 0.04 ohm that is 5 A, a tenth of the
-    load's current, so the share applied open loop was not the share planned. Each call
+    The share moves with the bus voltage through the pack and diode's 0.03 ohm: 10 mV is 0.3 A,
+    0.05 of the load at 300 W. The fitted bus voltage is within 3 mV of the table's points
+    (open loop a share of 0.1 is applied as 0.09-0.1 over the passive table's range), but a
+    plant off the model (another pack resistance) gives another share. Each call
     compares the set-point it wrote last with the model's set-point for the share the plant
     then gave (measured battery current over the load's), and moves the bias a ``gain``
     fraction towards that difference (``gain = 0``: open loop, the model's set-point as is).
-    No update while the battery's diode blocks (share below ``conducting``: any higher
-    set-point gives the same zero current) or without a ``battery_current`` signal.
+    No update while the battery's diode blocks (share below ``conducting``: the set-point for
+    share 0, just above the diode's onset, gives the plant 0.001-0.002 of the load, and any
+    higher set-point less still) or without a ``battery_current`` signal.
     """
 
     def __init__(self, model: QuasiStaticModel, output: str, throttle_min: float, gain: float = 0.0,

@@ -20,15 +20,17 @@ from ``models/`` through the plant) tabulated over the decision, the load and So
   the rectifier side at its reference) and the converters' one shared reference;
 - at each ``(a, P, SoC)``: the inputs that hold it, fuel flow, bus voltage, engine
   speed, generator current and the engine's torque margin (full-throttle torque at that
-  speed, eq. 3.37, minus the generator's shaft torque, eq. 3.55); nan where the unit has
-  no such steady state, filled by linear extrapolation along the share so the torque
-  limit excludes it;
+  speed, eq. 3.37, minus the generator's shaft torque, eq. 3.55); share 0 solved just above
+  it (:func:`table_current`: at zero current the diode leaves the bus voltage free); a point
+  taken only if it is the one asked for (:func:`missed`); nan where the unit has no such
+  steady state, filled by linear extrapolation along the share so the torque limit excludes it;
 - a smooth polynomial in ``(a, P, SoC)`` fitted to each table by least squares (degrees
   :data:`DEGREES`; CasADi expressions, so Jacobians are exact and a 50-step stage costs
-  microseconds: CasADi's B-spline interpolants took 10 ms for the same, compiled or not).
+  microseconds: CasADi's B-spline interpolants took 10 ms for the same, compiled or not);
+  the bus voltage's about the battery's steady terminal voltage (:func:`_known`).
   :attr:`QuasiStaticModel.fit_error` is the largest error on the points found; on the
-  passive study's 10 x 9 x 4 grid it was 0.45 % of the fuel flow, 0.2 V, 29 rpm and 0.27 A, on
-  the semi-active one's 0.46 %, 0.12 V, 6.6 rpm and 0.21 A;
+  passive study's 10 x 9 x 4 grid it was 1.7 mg/s (1.1 % of a point's fuel flow at most), 2.9 mV,
+  29 rpm and 0.27 A, on the semi-active one's 1.8 mg/s (1.3 %), 2.6 mV, 6.4 rpm and 0.21 A;
 - the throttle itself (steep where the engine saturates) from a B-spline of its table,
   called once per sample to apply a plan;
 - SoC moves linearly in the decision: ``soc_k+1 = soc_k - h a_k P_k / (V_n Q)`` (eq. 3.87).
@@ -59,6 +61,7 @@ DEGREES = (4, 3, 2)  # polynomial degrees in share, load, SoC
 BUS_SETPOINTS = ("bus_reference", "sharing_reference")  # the bus PID's (passive) or the sharing PI's (semi-active)
 SETPOINTS = (*BUS_SETPOINTS, "throttle_cmd")  # what an energy manager may write
 TOLERANCE = 1e-6  # a table point's targets held to this (A, V), as the steady state's residual
+SHARE_ZERO = 1e-3  # the share at which the table's share 0 is solved (:func:`table_current`)
 
 
 @dataclass(frozen=True)
@@ -84,9 +87,8 @@ class Unit:
     which gives every input, start the search; ``ranges`` their physical ranges) so that the
     battery gives the point's current and each of ``targets`` (output -> value) holds;
     ``start(current, power, soc)`` is the first guess of a share sweep (states, and solved inputs
-    if known); ``nominal_voltage`` [V] turns a share into a current; ``onset(soc)`` is the
-    battery current [A] at its diode's onset (the table's share 0).
-    :mod:`.units` builds the passive and semi-active ones.
+    if known); ``nominal_voltage`` [V] turns a share into a current. :mod:`.units` builds the
+    passive and semi-active ones.
     """
 
     topology: Topology
@@ -96,7 +98,6 @@ class Unit:
     start: Callable[[float, float, float], Mapping[str, float]]
     nominal_voltage: float
     ranges: Mapping[str, tuple[float, float]]
-    onset: Callable[[float], float]
 
 
 def steady_point(unit: Unit, current: float, power: float, soc: float,
@@ -120,17 +121,19 @@ def missed(unit: Unit, point: Mapping[str, float], current: float) -> str:
     return "; ".join(off + out)
 
 
-def table_current(unit: Unit, share: float, power: float, soc: float) -> float:
-    """The battery current [A] of a table point: ``share P / unit.nominal_voltage``, and at share 0 the
-    current at the battery diode's onset (``unit.onset``).
+def table_current(unit: Unit, share: float, power: float) -> float:
+    """The battery current [A] of a table point, ``share P / unit.nominal_voltage``; share 0 is solved at
+    :data:`SHARE_ZERO`.
 
-    At zero current the steady state is not unique: any bus voltage above the onset blocks the
-    diode, and the smoothed diode never passes exactly zero. Share 0 is taken as its limit from
-    above: the bus at the onset (zero volts across the diode's smoothing, ``w ln 2 / R`` through
-    it: 0.07-0.12 A on the 12S pack, under 2 % of the load's current from 300 W), the engine
-    carrying the load. Its bus voltage is so the set-point below which the battery conducts.
+    At zero current the steady state is not unique: any bus voltage above the diode's onset blocks
+    it, and the smoothed diode never passes exactly zero (Newton found no cell). Share 0 is taken
+    as its limit from above, a battery just conducting: the bus 5-18 mV above the ideal diode's
+    onset (the smoothing's corner), the engine carrying all but 0.1 % of the load. The onset itself
+    is not that limit: the smoothed diode passes ``w ln 2 / R`` there, 0.07-0.12 A on the 12S
+    pack, 2 % of the load at 300 W, whose fuel saving the table would book at share 0 (DP and
+    MPC planned on it burnt 0.1-0.17 g more equivalent fuel on the plant's missions).
     """
-    return float(share * power / unit.nominal_voltage) if share > 0 else float(unit.onset(soc))
+    return float((share if share > 0 else SHARE_ZERO) * power / unit.nominal_voltage)
 
 
 def steady_table(unit: Unit, hardware: Mapping, grid: Grid) -> dict[str, np.ndarray]:
@@ -150,7 +153,7 @@ def steady_table(unit: Unit, hardware: Mapping, grid: Grid) -> dict[str, np.ndar
         for s, soc in enumerate(grid.soc):
             guess = None
             for i, share in enumerate(grid.share):
-                current = table_current(unit, float(share), float(power), float(soc))
+                current = table_current(unit, float(share), float(power))
                 point = None
                 for start in ([guess] if guess else []) + [None]:
                     try:
@@ -202,8 +205,9 @@ def _known(name: str, battery: BatteryParams, nominal_voltage: float) -> Callabl
     terminal voltage at the share's current (eq. 3.86), which the bus follows behind the diode; else 0.
 
     The OCV bends between the table's SoC points (fig. 4.22a) where a quadratic in SoC does not: fitted
-    whole, the bus voltage was 0.2 V off at a table point, through the pack and diode's 0.03 ohm 6 A or
-    0.4 of the share at 300 W; the rest (the diode's drop) is near constant.
+    whole, the bus voltage was up to 0.2 V off at the table's points, and through the pack and diode's
+    0.03 ohm the set-point for share 0 gave the battery 0.41 of the load at 300 W and SoC 0.4. What is
+    left, the diode's drop, is near constant.
     """
     if name != "bus_voltage":
         return lambda share, load, soc: 0.0 * share

@@ -11,26 +11,15 @@
 
 from __future__ import annotations
 
-from typing import Callable, Mapping
+from typing import Mapping
 
 import numpy as np
 
 from hybriddesign.control.mpc.model import Unit
 from hybriddesign.models import battery as bat
-from hybriddesign.models import bus as dcbus
-from hybriddesign.models.battery import BatteryParams
-from hybriddesign.models.bus import BusParams
 from hybriddesign.powertrain import rigs
 from hybriddesign.powertrain.plant import SteadyState
 from hybriddesign.powertrain.topologies import Topology
-
-
-def onset(battery: BatteryParams, diode: BusParams) -> Callable[[float], float]:
-    """SoC -> the battery current [A] at its diode's onset: the smoothed diode (``bus.diode_current``) with zero
-    volts across it, behind the pack's series resistance (eq. 3.88: ``R_ekv - R_1``; ``v1`` carries the rest)."""
-    r1 = bat.polarisation(battery)[0]
-    return lambda soc: float(dcbus.diode_current(diode, diode.diode_forward_voltage, 0.0,
-                                                 bat.resistance(battery, soc) - r1))
 
 
 def passive(topo: Topology, hardware: Mapping) -> Unit:
@@ -44,7 +33,7 @@ def passive(topo: Topology, hardware: Mapping) -> Unit:
                 "v1": bat.polarisation(battery)[0] * current}
 
     return Unit(topo, {"throttle_cmd": 0.4}, ("throttle_cmd",), {}, start, float(hardware["bus"].nominal_voltage),
-                {"throttle_cmd": (0.0, 1.0)}, onset(battery, hardware["bus"]))
+                {"throttle_cmd": (0.0, 1.0)})
 
 
 def held(topo: Topology, references: Mapping[str, float], load_power: float, soc: float, input_voltage: float,
@@ -88,5 +77,4 @@ def semi_active(topo: Topology, hardware: Mapping, converters: int, input_voltag
     reduced = rigs.shared_reference(topo)
     return Unit(reduced, {"throttle_cmd": 0.3, "converter_ref": bus_voltage}, ("throttle_cmd", "converter_ref"),
                 {"input_voltage": float(input_voltage)}, start, float(bus.nominal_voltage),
-                {"throttle_cmd": (0.0, 1.0), "converter_ref": (converter.output_voltage_min, converter.output_voltage_max)},
-                onset(battery, bus))
+                {"throttle_cmd": (0.0, 1.0), "converter_ref": (converter.output_voltage_min, converter.output_voltage_max)})

@@ -500,10 +500,9 @@ def _rerank_note(ranked: pd.DataFrame, manager: str) -> str:
         f"(engine at {r.engine_load_pct:.0f} % of rated power, BSFC {r.bsfc_term_pct:+.1f} %, conversion "
         f"{r.conversion_term_pct:+.1f} %, battery {r.battery_share_pct:.1f} % of the load, {r.fallbacks:.0f} fallbacks)"
         for r in ranked.itertuples() if np.isfinite(r.simulated_endurance_min))
-    mpc = (" Under mpc_qp a plan's share is applied as the bus voltage the quasi-static table gives for it; at share 0 "
-           "the table has no steady state (the blocking diode leaves the bus voltage free at zero battery current), so "
-           "that column is extrapolated from the conducting shares and its voltage draws a battery current: the "
-           "battery carries part of the hover though the plan gives it none, and the engine runs lighter still."
+    mpc = (" Under mpc_qp a plan's share is applied as the bus voltage the quasi-static table gives for it; the "
+           "table's share 0 is the battery just conducting (0.1 % of the load, the bus a few mV above its diode's "
+           "onset), so where the plan gives the battery none the engine carries the hover."
            ) if manager == "mpc_qp" else ""
     return ("Simulated against quasi-static hover endurance of the top designs, with the terms of the fuel-flow "
             "ratio: sizing burns every design's fuel at its engine's catalogue BSFC and conversion_efficiency "
