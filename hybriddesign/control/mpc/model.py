@@ -20,10 +20,11 @@ from ``models/`` through the plant) tabulated over the decision, the load and So
   the rectifier side at its reference) and the converters' one shared reference;
 - at each ``(a, P, SoC)``: the inputs that hold it, fuel flow, bus voltage, engine
   speed, generator current and the engine's torque margin (full-throttle torque at that
-  speed, eq. 3.37, minus the generator's shaft torque, eq. 3.55); share 0 solved just above
-  it (:func:`table_current`: at zero current the diode leaves the bus voltage free); a point
-  taken only if it is the one asked for (:func:`missed`); nan where the unit has no such
-  steady state, filled by linear extrapolation along the share so the torque limit excludes it;
+  speed, eq. 3.37, minus the generator's shaft torque, eq. 3.55); share 0 solved as the battery
+  just conducting (:func:`table_current`: at zero current the diode leaves the bus voltage free),
+  so its bus voltage is the set-point at which the battery carries next to nothing; a point taken only
+  if it is the one asked for (:func:`missed`); nan where the unit has no such steady state,
+  filled by linear extrapolation along the share so the torque limit excludes it;
 - a smooth polynomial in ``(a, P, SoC)`` fitted to each table by least squares (degrees
   :data:`DEGREES`; CasADi expressions, so Jacobians are exact and a 50-step stage costs
   microseconds: CasADi's B-spline interpolants took 10 ms for the same, compiled or not);
