@@ -106,8 +106,9 @@ def test_closed_loop_plans_do_not_move_with_the_osqp_tolerance_and_no_qp_falls_b
 def test_a_closed_loop_plans_bit_for_bit_as_recorded(setup):
     """50 steps of the co-state MPC: the digest of every applied share and kept plan, recorded before the
     QP step's Python overhead was cut; any change to the numbers handed to OSQP changes it. Re-recorded
-    for the SoC floor in blocks of 5 (qp.py's doc; OSQP's path, not the QP, changed): mpc_vs_pid's
-    equivalent fuel moved by at most 1.6e-4 g, no violation, still below PID and rules."""
+    for the SoC floor in blocks of 5 (qp.py's doc; OSQP's path, not the QP, changed: mpc_vs_pid's
+    equivalent fuel moved by at most 1.6e-4 g, no violation, still below PID and rules), and for the
+    table's share 0 and bus-voltage fit (model.py's doc)."""
     _, model = setup
     law, soc, digest = LinearMPC(model, Objective(soc_value=0.3), 20, pulsed, end=1200.0), 0.8, hashlib.sha256()
     for t in range(50):
@@ -115,7 +116,7 @@ def test_a_closed_loop_plans_bit_for_bit_as_recorded(setup):
         _, diagnostics = law(float(t), {"soc": soc, "load_power": load})
         digest.update(np.float64(diagnostics["share"]).tobytes() + law.plan.tobytes())
         soc = model.soc_next(soc, diagnostics["share"], load)
-    assert digest.hexdigest() == "1b0271225cee70ef7f660a7e7a67bc5837db567e97435be7d735184dd020f354"
+    assert digest.hexdigest() == "2a49591a2fa25edb884aef2bf052da74fda302902694634fb9a736d0c50c4762"
 
 
 def test_the_in_place_qp_update_equals_a_fresh_build(setup):

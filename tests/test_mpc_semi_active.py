@@ -8,7 +8,7 @@ from hybriddesign import presets
 from hybriddesign.control.mpc import units
 from hybriddesign.control.mpc.model import FIELDS, Grid, QuasiStaticModel, fill, steady_point, steady_table
 from hybriddesign.powertrain import rigs, topologies
-from hybriddesign.studies.kinds import mpc, mpc_semi_active as kind
+from hybriddesign.studies.kinds import flown, mpc_semi_active as kind
 
 HARDWARE = {r: presets.load(*p.split("/")) for r, p in kind.HARDWARE.items()}
 TINY = Grid(np.linspace(0.1, 0.7, 4), np.linspace(600.0, 1800.0, 4), np.linspace(0.3, 0.9, 4))
@@ -107,7 +107,7 @@ def test_the_take_off_step_newton_misses_from_its_extrapolated_start_is_solved_a
     # converges in 3 (on main the run ends there)
     hardware = {**HARDWARE, "rig": HARDWARE["rig"].replace(sample_time=2e-3)}
     plant = rigs.with_sensor_lags(topo.plant, {"bus_voltage": hardware["rig"].sensor_lag})
-    mission = mpc.flown_mission(hardware, "dash", 1.0, 0.75).shortened(3.0)  # held at its 1.44 kW median
+    mission = flown.flown_mission(hardware, "dash", 1.0, 0.75).shortened(3.0)  # held at its 1.44 kW median
     opt = kind.Options(flown="dash", reference_v=23.0, controllers=["pid"])
     run, _ = kind._run("pid", hardware, opt, topo, plant, mission, None, None)
     assert run.completed and run.settings["retried_steps"] == 1 and run.settings["residual_max"] < 1e-6

@@ -20,15 +20,18 @@ from ``models/`` through the plant) tabulated over the decision, the load and So
   the rectifier side at its reference) and the converters' one shared reference;
 - at each ``(a, P, SoC)``: the inputs that hold it, fuel flow, bus voltage, engine
   speed, generator current and the engine's torque margin (full-throttle torque at that
-  speed, eq. 3.37, minus the generator's shaft torque, eq. 3.55); nan where the unit has
-  no such steady state, filled by linear extrapolation along the share so the torque
-  limit excludes it;
+  speed, eq. 3.37, minus the generator's shaft torque, eq. 3.55); share 0 solved as the battery
+  just conducting (:func:`table_current`: at zero current the diode leaves the bus voltage free),
+  so its bus voltage is the set-point at which the battery carries next to nothing; a point taken only
+  if it is the one asked for (:func:`missed`); nan where the unit has no such steady state,
+  filled by linear extrapolation along the share so the torque limit excludes it;
 - a smooth polynomial in ``(a, P, SoC)`` fitted to each table by least squares (degrees
   :data:`DEGREES`; CasADi expressions, so Jacobians are exact and a 50-step stage costs
-  microseconds: CasADi's B-spline interpolants took 10 ms for the same, compiled or not).
+  microseconds: CasADi's B-spline interpolants took 10 ms for the same, compiled or not);
+  the bus voltage's about the battery's steady terminal voltage (:func:`_known`).
   :attr:`QuasiStaticModel.fit_error` is the largest error on the points found; on the
-  passive study's 10 x 9 x 4 grid it was 0.45 % of the fuel flow, 0.2 V, 29 rpm and 0.27 A, on
-  the semi-active one's 0.46 %, 0.12 V, 6.6 rpm and 0.21 A;
+  passive study's 10 x 9 x 4 grid it was 1.7 mg/s (1.1 % of a point's fuel flow at most), 2.9 mV,
+  29 rpm and 0.27 A, on the semi-active one's 1.8 mg/s (1.3 %), 2.6 mV, 6.4 rpm and 0.21 A;
 - the throttle itself (steep where the engine saturates) from a B-spline of its table,
   called once per sample to apply a plan;
 - SoC moves linearly in the decision: ``soc_k+1 = soc_k - h a_k P_k / (V_n Q)`` (eq. 3.87).
@@ -58,6 +61,8 @@ FIELDS = ("fuel_mass_flow", "bus_voltage", "speed_rpm", "generator_current", "to
 DEGREES = (4, 3, 2)  # polynomial degrees in share, load, SoC
 BUS_SETPOINTS = ("bus_reference", "sharing_reference")  # the bus PID's (passive) or the sharing PI's (semi-active)
 SETPOINTS = (*BUS_SETPOINTS, "throttle_cmd")  # what an energy manager may write
+TOLERANCE = 1e-6  # a table point's targets held to this (A, V), as the steady state's residual
+SHARE_ZERO = 1e-3  # the share at which the table's share 0 is solved (:func:`table_current`)
 
 
 @dataclass(frozen=True)
@@ -80,10 +85,11 @@ class Unit:
     """A power unit as its table sees it: the steady states that hold a battery current.
 
     ``topology``'s steady state at each point solves ``solve_for`` (their values in ``inputs``,
-    which gives every input, start the search) so that the battery gives the point's current
-    and each of ``targets`` (output -> value) holds; ``start(current, power, soc)`` is the
-    first guess of a share sweep (states, and solved inputs if known); ``nominal_voltage`` [V]
-    turns a share into a current. :mod:`.units` builds the passive and semi-active ones.
+    which gives every input, start the search; ``ranges`` their physical ranges) so that the
+    battery gives the point's current and each of ``targets`` (output -> value) holds;
+    ``start(current, power, soc)`` is the first guess of a share sweep (states, and solved inputs
+    if known); ``nominal_voltage`` [V] turns a share into a current. :mod:`.units` builds the
+    passive and semi-active ones.
     """
 
     topology: Topology
@@ -92,6 +98,7 @@ class Unit:
     targets: Mapping[str, float]
     start: Callable[[float, float, float], Mapping[str, float]]
     nominal_voltage: float
+    ranges: Mapping[str, tuple[float, float]]
 
 
 def steady_point(unit: Unit, current: float, power: float, soc: float,
@@ -105,13 +112,40 @@ def steady_point(unit: Unit, current: float, power: float, soc: float,
     return {**point.outputs, **point.states, **{n: point.inputs[n] for n in unit.solve_for}}
 
 
+def missed(unit: Unit, point: Mapping[str, float], current: float) -> str:
+    """Why ``point`` is not the steady state asked for at battery ``current`` ("" when it is): a target off
+    by more than :data:`TOLERANCE` or a solved input outside its range in ``unit.ranges``."""
+    wanted = {**unit.targets, "battery_current": current}
+    off = [f"{k} = {point[k]:.6g}, target {v:.6g}" for k, v in wanted.items() if not abs(point[k] - v) <= TOLERANCE]
+    out = [f"{n} = {point[n]:.4g} outside {lo:g}..{hi:g}" for n, (lo, hi) in unit.ranges.items()
+           if not lo <= point[n] <= hi]
+    return "; ".join(off + out)
+
+
+def table_current(unit: Unit, share: float, power: float) -> float:
+    """The battery current [A] of a table point, ``share P / unit.nominal_voltage``; share 0 is solved at
+    :data:`SHARE_ZERO`.
+
+    At zero current the steady state is not unique: any bus voltage above the diode's onset blocks
+    it, and the smoothed diode never passes exactly zero (Newton found no cell). Share 0 is taken
+    as its limit from above, a battery just conducting: the bus 5-18 mV above the ideal diode's
+    onset (the smoothing's corner), the engine carrying all but 0.1 % of the load. The onset itself
+    is not that limit: the smoothed diode passes ``w ln 2 / R`` there, 0.07-0.12 A on the 12S
+    pack, 2 % of the load at 300 W, whose fuel saving the table would book at share 0 (DP and
+    MPC planned on it burnt 0.1-0.17 g more equivalent fuel on the plant's missions).
+    """
+    return float((share if share > 0 else SHARE_ZERO) * power / unit.nominal_voltage)
+
+
 def steady_table(unit: Unit, hardware: Mapping, grid: Grid) -> dict[str, np.ndarray]:
     """Each of :data:`FIELDS` and ``throttle_cmd`` on ``share x load x soc`` (nan where no steady state was found).
 
     ``hardware`` maps ``engine, generator`` to the topology's parameters (the torque margin's).
 
-    The battery current at share ``a`` and load ``P`` is ``a P / unit.nominal_voltage``. Each
-    search starts from the last point found along the share axis, else from ``unit.start``.
+    The battery current at each point is :func:`table_current`. Each search starts from the last
+    point found along the share axis, else from ``unit.start``; a point the solver returns is taken
+    only if it is the one asked for (:func:`missed`: at full throttle the engine map extrapolates
+    beyond 1, where the unit has no steady state).
     """
     states = [n for n in unit.topology.plant.states if n != "soc"]
     shape = (len(grid.share), len(grid.load), len(grid.soc))
@@ -120,14 +154,16 @@ def steady_table(unit: Unit, hardware: Mapping, grid: Grid) -> dict[str, np.ndar
         for s, soc in enumerate(grid.soc):
             guess = None
             for i, share in enumerate(grid.share):
-                current = float(share * power / unit.nominal_voltage)
+                current = table_current(unit, float(share), float(power))
                 point = None
                 for start in ([guess] if guess else []) + [None]:
                     try:
                         point = steady_point(unit, current, float(power), float(soc), start)
-                        break
                     except RuntimeError:
                         continue
+                    if not missed(unit, point, current):
+                        break
+                    point = None
                 if point is None:
                     continue
                 guess = {n: point[n] for n in states}
@@ -163,6 +199,20 @@ def _basis(axes, share, load, soc):
     x = [2.0 * (v - a[0]) / (a[-1] - a[0]) - 1.0 for v, a in zip((share, load, soc), axes)]
     return [x[0] ** i * x[1] ** j * x[2] ** k for i in range(DEGREES[0] + 1) for j in range(DEGREES[1] + 1)
             for k in range(DEGREES[2] + 1)]
+
+
+def _known(name: str, battery: BatteryParams, nominal_voltage: float) -> Callable:
+    """The part of field ``name`` taken from the models, not fitted: for the bus voltage the battery's steady
+    terminal voltage at the share's current (eq. 3.86), which the bus follows behind the diode; else 0.
+
+    The OCV bends between the table's SoC points (fig. 4.22a) where a quadratic in SoC does not: fitted
+    whole, the bus voltage was up to 0.2 V off at the table's points, and through the pack and diode's
+    0.03 ohm the set-point for share 0 gave the battery 0.41 of the load at 300 W and SoC 0.4. What is
+    left, the diode's drop, is near constant.
+    """
+    if name != "bus_voltage":
+        return lambda share, load, soc: 0.0 * share
+    return lambda share, load, soc: bat.rint_voltage(battery, soc, share * load / nominal_voltage)
 
 
 @dataclass(frozen=True)
@@ -208,11 +258,12 @@ class QuasiStaticModel:
         symbolic = ca.vertcat(*_basis(axes, a, p, s))
         columns, errors = [], {}
         for f in FIELDS:
-            y = np.ravel(table[f])
+            known = _known(f, battery, nominal_voltage)
+            y = np.ravel(table[f] - known(*points))
             coefficients = np.linalg.lstsq(basis, y, rcond=None)[0]
             mask = np.ravel(found[f]) if found is not None else np.ones(y.size, bool)
             errors[f] = float(np.max(np.abs(basis @ coefficients - y)[mask]))
-            columns.append(ca.dot(ca.DM(coefficients), symbolic))
+            columns.append(ca.dot(ca.DM(coefficients), symbolic) + known(a, p, s))
         outputs = ca.Function("quasi_static", [a, p, s], [ca.vertcat(*columns)], ["share", "load", "soc"], ["y"])
         spline = ca.interpolant("throttle_cmd", "bspline", [list(map(float, x)) for x in axes],
                                 np.ravel(table["throttle_cmd"], order="F"))

@@ -32,7 +32,8 @@ def passive(topo: Topology, hardware: Mapping) -> Unit:
         return {"v_bus": v, "generator_current": max(power / v - current, 0.5),
                 "v1": bat.polarisation(battery)[0] * current}
 
-    return Unit(topo, {"throttle_cmd": 0.4}, ("throttle_cmd",), {}, start, float(hardware["bus"].nominal_voltage))
+    return Unit(topo, {"throttle_cmd": 0.4}, ("throttle_cmd",), {}, start, float(hardware["bus"].nominal_voltage),
+                {"throttle_cmd": (0.0, 1.0)})
 
 
 def held(topo: Topology, references: Mapping[str, float], load_power: float, soc: float, input_voltage: float,
@@ -80,4 +81,5 @@ def semi_active(topo: Topology, hardware: Mapping, converters: int, input_voltag
 
     reduced = rigs.shared_reference(topo)
     return Unit(reduced, {"throttle_cmd": 0.3, "converter_ref": bus_voltage}, ("throttle_cmd", "converter_ref"),
-                {"input_voltage": float(input_voltage)}, start, float(bus.nominal_voltage))
+                {"input_voltage": float(input_voltage)}, start, float(bus.nominal_voltage),
+                {"throttle_cmd": (0.0, 1.0), "converter_ref": (converter.output_voltage_min, converter.output_voltage_max)})
