@@ -13,6 +13,7 @@ from hybriddesign import presets
 from hybriddesign.models import atmosphere
 from hybriddesign.models import battery as bt
 from hybriddesign.models import engine as em
+from hybriddesign.sizing import fuel_line
 from hybriddesign.sizing import hardware as hw
 from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.evaluate import SizingOptions
@@ -51,7 +52,7 @@ def test_scaled_engine_burns_the_rows_bsfc_at_the_matching_load():
     lo, hi = 0.0, 1.0  # throttle giving 82.5 % of rated power at rated speed
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if em.shaft_power(engine, mid, speed) < hw.BSFC_LOAD * engine.max_power else (lo, mid)
+        lo, hi = (mid, hi) if em.shaft_power(engine, mid, speed) < fuel_line.BSFC_LOAD * engine.max_power else (lo, mid)
     bsfc_g_per_kwh = float(em.bsfc(engine, lo, speed)) * 3.6e9
     assert bsfc_g_per_kwh == pytest.approx(float(row["bsfc_g_per_kwh"]), rel=0.01)
 

@@ -14,7 +14,7 @@ from hybriddesign import presets
 from hybriddesign.models import rectifier, vehicle
 from hybriddesign.models.constants import GRAVITY as G
 from hybriddesign.models.propulsor import air_density, momentum_hover_power
-from hybriddesign.sizing import optimise
+from hybriddesign.sizing import fuel_line, optimise
 from hybriddesign.sizing.evaluate import (
     SizingOptions, blocks, candidate_figures, constraint_names, design, evaluate, evaluate_block, prepared_fields,
 )
@@ -75,7 +75,8 @@ def single(**fields):
              generator_resistance_slope=1.35127e-4, generator_current=65.0, generator_continuous_current=60.0, generator_power=3550.0,
              generator_mass=0.83, generator_price=np.nan, fuel=1.5, payload=2.0,
              propulsor_known=1.0, battery_known=1.0, engine_known=1.0, generator_known=1.0,
-             propulsor_priced=0.0, battery_priced=0.0, engine_priced=0.0, generator_priced=0.0)
+             propulsor_priced=0.0, battery_priced=0.0, engine_priced=0.0, generator_priced=0.0,
+             **fuel_line.sizing_fields(2400.0, 673e-3 / 3.6e6))
     v.update(fields)
     return v
 
@@ -188,8 +189,10 @@ def test_fuel_flow_matches_thesis_at_1500_w():
 @given(fuel=st.floats(0.1, 5.0), payload=st.floats(0.0, 5.0))
 def test_burn_off_beats_constant_mass_estimate(fuel, payload):
     """Power falls as fuel burns, so the endurance exceeds fuel / (flow at take-off mass)."""
-    figures, _ = candidate_figures(single(fuel=fuel, payload=payload), OPTIONS)
-    flow = vehicle.fuel_flow(figures["hover_power"], 673e-3 / 3.6e6, OPTIONS.conversion_efficiency)
+    v = single(fuel=fuel, payload=payload)
+    figures, _ = candidate_figures(v, OPTIONS)
+    idle, marginal = fuel_line.line(v, OPTIONS.part_load_fuel)
+    flow = vehicle.fuel_flow(figures["hover_power"], marginal, OPTIONS.conversion_efficiency, idle)
     constant_mass = OPTIONS.usable_fuel_fraction * fuel / flow
     assert figures["endurance"] > constant_mass
 

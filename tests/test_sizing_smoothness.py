@@ -26,19 +26,27 @@ def nlp_counts(options):
 def test_sizing_nlp_graph_has_no_hard_switch():
     """Only the fmax and fabs of ops.softplus' overflow-safe form remain (a smooth function):
     one softplus per rounded corner, the curve knot of hover and peak power, the four
-    segment clamps of the closed-form endurance and the four smooth minima of margins
-    (generator thermal, engine power, battery current over three generator limits); with
-    an idle flow the endurance is a 16-node quadrature of the hover power instead."""
-    assert nlp_counts(OPTIONS) == {"OP_FMAX": 10, "OP_FABS": 10}
-    assert nlp_counts(dataclasses.replace(OPTIONS, idle_fuel_flow=5e-5)) == {"OP_FMAX": 22, "OP_FABS": 22}
+    segment clamps of the closed-form endurance (constant BSFC, part_load_fuel = 0) and the
+    four smooth minima of margins (generator thermal, engine power, battery current over
+    three generator limits); with the part-load fuel line (the default) the endurance is a
+    quadrature of the hover power instead, one rounded knot per node."""
+    assert nlp_counts(dataclasses.replace(OPTIONS, part_load_fuel=0)) == {"OP_FMAX": 10, "OP_FABS": 10}
+    nodes = 2 + OPTIONS.quadrature_nodes + 4
+    assert nlp_counts(OPTIONS) == {"OP_FMAX": nodes, "OP_FABS": nodes}
 
 
 def test_exact_figures_keep_their_switches():
     """The counter sees hard switches: the exact figures (the exhaustive search's) have them."""
     fuel = ca.SX.sym("fuel")
-    figures, slacks = candidate_figures({**single(), "fuel": fuel}, OPTIONS)
-    counts = count_nonsmooth(ca.Function("exact", [fuel], [ca.vertcat(figures["endurance"], *slacks.values())]))
-    assert counts["OP_IF_ELSE_ZERO"] == 4 and counts["OP_FMIN"] == 6 and counts["OP_FMAX"] == 2
+
+    def counts(options):
+        figures, slacks = candidate_figures({**single(), "fuel": fuel}, options)
+        return count_nonsmooth(ca.Function("exact", [fuel], [ca.vertcat(figures["endurance"], *slacks.values())]))
+
+    constant = counts(dataclasses.replace(OPTIONS, part_load_fuel=0))
+    assert constant["OP_IF_ELSE_ZERO"] == 4 and constant["OP_FMIN"] == 6 and constant["OP_FMAX"] == 2
+    part_load = counts(OPTIONS)  # the curve's knot at each quadrature node, beside hover and peak power
+    assert part_load["OP_IF_ELSE_ZERO"] == 2 * (2 + OPTIONS.quadrature_nodes) and part_load["OP_FMIN"] == 4
 
 
 def test_rounded_curve_is_close_and_its_slope_continuous():

@@ -215,6 +215,13 @@ def fuel_mass_flow(p: EngineParams, throttle: Any, speed: Any) -> Any:
     return p.fuel_density * p.idle_fuel_flow + power / (p.fuel_efficiency * p.fuel_heating_value)
 
 
+def willans_efficiency(idle_mass_flow: Any, bsfc_at_power: Any, power: Any, heating_value: Any) -> Any:
+    """The Willans slope ``eta`` (``fuel_efficiency``) of the line through ``idle_mass_flow`` kg/s that burns
+    ``bsfc_at_power`` kg/J at shaft ``power`` W: :func:`fuel_mass_flow` ``= bsfc P`` (eq. 3.8) solved for ``eta``,
+    ``eta = P / (H_l (bsfc P - m_idle))``."""
+    return power / (heating_value * (bsfc_at_power * power - idle_mass_flow))
+
+
 def fuel_volume_flow(p: EngineParams, throttle: Any, speed: Any) -> Any:
     """Fuel volume flow, m^3/s (1 ml/min = 1.667e-8 m^3/s)."""
     return fuel_mass_flow(p, throttle, speed) / p.fuel_density

@@ -222,11 +222,11 @@ def resized(hw: Any, result: CodesignResult, catalogue: Any = None) -> Any:
     parts["battery"], _ = hardware.battery_params(b.cells_series, b.cells_parallel, r * b.rated_capacity, b.c_rating,
                                                   r * b.mass, "resized")
     parts["generator"] = parts["generator"].replace(continuous_power=k * parts["generator"].continuous_power)
-    rate = hw.design["fuel_flow_kg_per_h"] / hw.design["hover_power_w"]
+    new = replace(hw, parts=parts, provenance={})
     power = float(hardware.hover_power(hw, result.take_off_mass))
     design = {**hw.design, "take_off_mass_kg": result.take_off_mass, "fuel_kg": result.fuel, "hover_power_w": power,
-              "fuel_flow_kg_per_h": rate * power, "endurance_min": float("nan")}
-    return replace(hw, parts=parts, design=design, provenance={})
+              "fuel_flow_kg_per_h": float(hardware.fuel_flow(new, power)) * 3600.0, "endurance_min": float("nan")}
+    return replace(new, design=design)
 
 
 __all__ = ["CodesignModel", "CodesignResult", "take_off_mass", "hover_power", "solve", "baseline", "front", "model",

@@ -26,6 +26,7 @@ from hybriddesign.models import atmosphere, ops, vehicle
 from hybriddesign.models.constants import GRAVITY
 from hybriddesign.models.params import Params, quantity, to_si
 from hybriddesign.models.propulsor import air_density
+from hybriddesign.sizing import fuel_line
 from hybriddesign.sizing.design import Design
 from hybriddesign.sizing.space import PART_AXES, Axis, SizingSpace
 
@@ -46,8 +47,17 @@ class SizingOptions(Params):
     fuel_system_fraction: float = quantity("1", 0.15, ge=0, doc="assumed: tank and lines per kg of fuel")
     usable_fuel_fraction: float = quantity("1", 0.95, gt=0, le=1, doc="assumed: fuel that can be drawn from the tank")
     conversion_efficiency: float = quantity("1", 0.76, gt=0, le=1, doc="generator + rectifier; thesis sec. 6.2: 1500 W / 1980 W")
-    idle_fuel_flow: float = quantity("kg_per_s", 0.0, ge=0, doc="fuel flow at zero load; > 0 switches to Gauss-Legendre quadrature")
-    quadrature_nodes: int = quantity("count", 16, ge=2, integer=True, doc="Gauss-Legendre nodes when idle_fuel_flow > 0")
+    part_load_fuel: int = quantity(
+        "count", 1, ge=0, le=1, integer=True,
+        doc="1: each engine burns by its part-load Willans line, the one of its simulated engine (sizing.fuel_line; "
+        "endurance by Gauss-Legendre quadrature); 0: the catalogue BSFC at every load (thesis eq. 3.2, sec. 3.3; "
+        "endurance in closed form)",
+    )
+    quadrature_nodes: int = quantity(
+        "count", 8, ge=2, integer=True,
+        doc="Gauss-Legendre nodes when part_load_fuel = 1: 8 match 64 to 1e-15 on every feasible design of the "
+        "full catalogue (benchmarks.sizing; their hover stays below the propulsor curve's knot)",
+    )
     cell_voltage: float = quantity("v", 3.7, gt=0, doc="nominal cell voltage (LiPo)")
     soc_window: float = quantity("1", 0.8, gt=0, le=1, doc="assumed: usable fraction of rated capacity")
     battery_reserve: float = quantity("1", 0.2, ge=0, lt=1, doc="assumed: energy kept in battery-only flight")
@@ -113,7 +123,9 @@ def prepared_fields(axis: Axis, options: SizingOptions) -> dict[str, np.ndarray]
     The engine's ``engine_speed`` becomes its best-efficiency speed:
     ``best_speed_fraction`` x the max-power speed (or, where that is not given,
     max power / max torque, the speed of a flat torque curve at max power); an
-    engine with neither gives NaN. A generator's resistance, inductance and pole
+    engine with neither gives NaN. An engine gains its part-load fuel line
+    (:func:`fuel_line.sizing_fields` of its sea-level rated power); its ``engine_power`` is
+    lapsed to the flight's air. A generator's resistance, inductance and pole
     pairs become its DC source line with the bridge (:func:`generator_source_fields`).
     ``<part>_known`` is 1 for a row with every figure sizing needs (prices aside) and
     NaN otherwise (the ``catalogue_figures`` constraint); ``<part>_priced`` is 1 for a
@@ -130,6 +142,7 @@ def prepared_fields(axis: Axis, options: SizingOptions) -> dict[str, np.ndarray]
         torque = v.pop("engine_torque")
         rated = np.where(np.isnan(v["engine_speed"]), v["engine_power"] / torque, v["engine_speed"])
         v["engine_speed"] = options.best_speed_fraction * rated
+        v.update(fuel_line.sizing_fields(v["engine_power"], v["bsfc"]))  # of the sea-level rated power
         v["engine_power"] = v["engine_power"] * atmosphere.power_lapse(options.altitude, options.temperature_offset)
     if axis.name == "generator":
         fallback = options.generator_continuous_fraction * v["generator_current"]
@@ -225,7 +238,7 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions,
     figures : take_off_mass kg; hover/climb/cruise/peak_power W (electrical, at
         take-off mass; the power unit must sustain climb and cruise, the battery
         helps with the peak at full thrust); bus_voltage V; endurance s (hybrid
-        hover, fuel burn-off); battery_only_endurance s (same take-off mass, the
+        hover, fuel burn-off, the fuel line of :func:`fuel_line.line`); battery_only_endurance s (same take-off mass, the
         power-source mass spent on the chosen battery type); battery_energy J
         (usable); cost USD (sum of the chosen parts' prices, each propulsor set and
         pack counted; NaN, never 0, if one part has no price); priced_parts (how many
@@ -259,12 +272,13 @@ def candidate_figures(v: Mapping[str, Any], o: SizingOptions,
     weight = m_to * GRAVITY
     cruise = hover * vehicle.cruise_power_ratio(hover_thrust, v["diameter"], rho, o.cruise_speed, o.drag_area, weight)
     usable_fuel = o.usable_fuel_fraction * v["fuel"]
-    if o.idle_fuel_flow > 0:
+    idle, marginal = fuel_line.line(v, o.part_load_fuel)
+    if o.part_load_fuel:
         def rate(m):
-            return vehicle.fuel_flow(power(m), v["bsfc"], o.conversion_efficiency, o.idle_fuel_flow)
+            return vehicle.fuel_flow(power(m), marginal, o.conversion_efficiency, idle)
         endurance = vehicle.endurance_quadrature(rate, m_to, usable_fuel, o.quadrature_nodes)
     else:
-        fuel_per_joule = vehicle.fuel_flow(1.0, v["bsfc"], o.conversion_efficiency)
+        fuel_per_joule = vehicle.fuel_flow(1.0, marginal, o.conversion_efficiency)
         endurance = vehicle.hover_endurance(m_to, usable_fuel, n, thrusts, powers, fuel_per_joule, corner)
     energy = vehicle.battery_energy(vehicle.pack_energy(capacity, v["series"] * v["cells"], o.cell_voltage), o.soc_window)
     pack = vehicle.battery_energy(vehicle.pack_energy(v["capacity"], v["cells"], o.cell_voltage), o.soc_window)

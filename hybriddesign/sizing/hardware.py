@@ -18,7 +18,8 @@ Scaling rules (template -> part):
   ``k / s^2``, volumes by ``V / V0``, the inertia by ``(V / V0)^(5/3)``, the throttle bore
   by ``sqrt(V s / V0)``; the idle flow by ``P / P0``; the Willans efficiency is set so
   that the BSFC at 82.5 % of rated power (the G320RC's 1980 W of 2400 W, thesis sec. 6.2.1)
-  is the row's. The power lapse is the atmosphere's (DIN 70020).
+  is the row's (:func:`fuel_line.scaled_line`, the line the sizing search burns by). The power
+  lapse is the atmosphere's (DIN 70020).
 - generator (template Maytech MTO6374-170): KV, resistance, mass, currents and powers
   from the row; a row without an inductance gets ``L/R`` of the thesis machine, without
   pole pairs the thesis' 7 (as sizing does); rotor inertia scales as ``mass^(5/3)``.
@@ -49,14 +50,13 @@ from hybriddesign import presets
 from hybriddesign.models import atmosphere, vehicle
 from hybriddesign.models import propulsor as prop
 from hybriddesign.models.params import Params, from_si, to_si
-from hybriddesign.sizing import evaluate, headline
+from hybriddesign.sizing import evaluate, fuel_line, headline
 from hybriddesign.sizing.catalogue import Catalogue, load_catalogue
 from hybriddesign.sizing.evaluate import SizingOptions
 
 TEMPLATES = {"engine": "zenoah-g320rc", "generator": "maytech-mto6374-170", "rectifier": "three-phase-schottky-bridge",
              "battery": "lipo-12s-10000-25c", "bus": "thesis-passive-48v",
              "propulsor": "tmotor-mn4014-400-p17x5.8", "airframe": "hexa-x-17in-10kg"}
-BSFC_LOAD = 1980.0 / 2400.0  # share of rated power at which a row's BSFC is matched (thesis sec. 6.2.1)
 FULL_CELL_VOLTAGE = 4.2  # V per LiPo cell, charged
 ESC_EFFICIENCY = 0.95  # the propulsor preset's method
 FIGURE_OF_MERIT = 0.7  # the propulsor preset's method
@@ -94,6 +94,17 @@ def hover_power(hw: Hardware, mass: Any) -> Any:
     thrust = vehicle.thrust_per_rotor(mass, hw.rotors)
     return hw.rotors * vehicle.propulsor_power(thrust, hw.density, hw.curve, hw.diameter, hw.figure_of_merit,
                                                hw.drive_efficiency)
+
+
+def fuel_flow(hw: Hardware, power: Any) -> Any:
+    """Sizing's fuel flow, kg/s, of a hybrid design's unit delivering bus ``power`` W: its engine's Willans line (the
+    line sizing burns by, :mod:`fuel_line`) through ``conversion_efficiency``; with ``part_load_fuel = 0`` the
+    design's fuel per joule at hover, the catalogue BSFC over ``conversion_efficiency`` (thesis eq. 3.2)."""
+    o, e = hw.options, hw.parts["engine"]
+    if o.part_load_fuel:
+        return vehicle.fuel_flow(power, 1.0 / (e.fuel_efficiency * e.fuel_heating_value), o.conversion_efficiency,
+                                 e.fuel_density * e.idle_fuel_flow)
+    return hw.design["fuel_flow_kg_per_h"] / 3600.0 / hw.design["hover_power_w"] * power
 
 
 class _Builder:
@@ -162,17 +173,20 @@ def engine_from_row(row: Any, altitude: float = 0.0, temperature_offset: float =
     b.scale("manifold_volume", v, "displacement ratio")
     b.scale("inertia", v ** (5 / 3), "displacement ratio ^ 5/3")
     b.scale("throttle_bore", math.sqrt(v * s), "flow area ~ displacement x speed")
-    b.scale("idle_fuel_flow", power / t.max_power, "rated power ratio")
-    _match_bsfc(b, to_si(float(row["bsfc_g_per_kwh"]), "g_per_kwh"), "the row's")
+    _fuel_line(b, to_si(float(row["bsfc_g_per_kwh"]), "g_per_kwh"), "the row's")
     _atmosphere(b, altitude, temperature_offset)
     return b.build()
 
 
-def _match_bsfc(b: _Builder, bsfc: float, whose: str) -> None:
-    """Set the Willans slope so that the engine burns ``bsfc`` (kg/J) at ``BSFC_LOAD`` of its rated power."""
-    load, idle = BSFC_LOAD * b.values["max_power"], b.template.fuel_density * b.values["idle_fuel_flow"]
-    b.set("fuel_efficiency", load / (b.template.fuel_heating_value * (bsfc * load - idle)), "scaled",
-          f"Willans slope matching {whose} BSFC {from_si(bsfc, 'g_per_kwh'):.0f} g/kWh at {BSFC_LOAD:.1%} of rated power")
+def _fuel_line(b: _Builder, bsfc: float, whose: str) -> None:
+    """The Willans line of an engine of ``max_power`` burning ``bsfc`` kg/J at ``BSFC_LOAD`` of it: the one the
+    sizing search burns by (:func:`fuel_line.scaled_line`)."""
+    power = b.values["max_power"]
+    line = fuel_line.scaled_line(power, bsfc)
+    b.set("idle_fuel_flow", line["idle_fuel_flow"], "scaled",
+          f"{TEMPLATES['engine']} x {power / b.template.max_power:.4g} (rated power ratio)")
+    b.set("fuel_efficiency", line["fuel_efficiency"], "scaled", f"Willans slope matching {whose} BSFC "
+          f"{from_si(bsfc, 'g_per_kwh'):.0f} g/kWh at {fuel_line.BSFC_LOAD:.1%} of rated power")
 
 
 def _rated_speed(row: Any, t: Params | None = None) -> tuple[float, str]:
@@ -400,7 +414,8 @@ def _headline_hardware(data: Mapping[str, Any], file: str, catalogue: Catalogue,
     flight = {"rotors": d.rotors, "density": float(atmosphere.air_density(altitude, temperature_offset)),
               "diameter": headline.diameter(d), "drive_efficiency": d.drive_efficiency,
               "curve": (curve["thrusts"], curve["powers"]) if curve else None, "figure_of_merit": d.figure_of_merit,
-              "options": o.replace(conversion_efficiency=d.conversion_efficiency, soc_window=d.soc_window,
+              # part_load_fuel 0: the headline form burns its one BSFC at every load (HeadlineDesign.bsfc)
+              "options": o.replace(conversion_efficiency=d.conversion_efficiency, soc_window=d.soc_window, part_load_fuel=0,
                                    landing_time=d.landing_time, usable_fuel_fraction=d.usable_fuel_fraction)}
     return _assemble(packs, result, flight)
 
@@ -410,11 +425,11 @@ def _headline_unit(d: Any, bus_voltage: float, o: SizingOptions, altitude: float
     e = _Builder("engine")
     ratio = d.generator_continuous / (o.conversion_efficiency * o.engine_continuous_fraction) / e.template.max_power
     for field in ("max_power", "max_torque", "indicated_torque_scale", "friction_torque", "friction_coefficient",
-                  "idle_fuel_flow", "displacement", "manifold_volume"):
+                  "displacement", "manifold_volume"):
         e.scale(field, ratio, "engine rated power = generator continuous / conversion eff. / continuous fraction")
     e.scale("inertia", ratio ** (5 / 3), "displacement ratio ^ 5/3")
     e.scale("throttle_bore", math.sqrt(ratio), "flow area ~ displacement")
-    _match_bsfc(e, d.bsfc, "the design's")
+    _fuel_line(e, d.bsfc, "the design's")
     _atmosphere(e, altitude, temperature_offset)
     g = _Builder("generator")
     power, volts = d.generator_continuous / g.template.continuous_power, bus_voltage / 48.0
@@ -446,5 +461,5 @@ def _assemble(built: list, result: Mapping[str, Any], flight: Mapping[str, Any])
     return Hardware(parts, provenance, result, **flight)
 
 
-__all__ = ["Hardware", "HardwareError", "hover_power", "TEMPLATES", "engine_from_row", "generator_from_row", "battery_params",
+__all__ = ["Hardware", "HardwareError", "hover_power", "fuel_flow", "TEMPLATES", "engine_from_row", "generator_from_row", "battery_params",
            "bus_params", "propulsor_from_row", "airframe_params", "resolve", "load"]

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hybriddesign.models import vehicle
-from hybriddesign.models.params import to_si
+from hybriddesign.sizing import fuel_line
 from hybriddesign.sizing.catalogue import Catalogue
 from hybriddesign.sizing.design import Design
 from hybriddesign.sizing.evaluate import SizingOptions, design, part_masses, prepared_fields
@@ -67,7 +67,7 @@ def catalogue_breakdown(space: SizingSpace, found: Design, o: SizingOptions) -> 
     (``engine_continuous_fraction x conversion_efficiency x max power``) and the
     battery at its C rate.
     """
-    v = {k: float(np.ravel(a)[0]) for axis in space.axes for k, a in prepared_fields(axis, o).items()}
+    v = _fields(space, o)
     bus = found.figures["bus_voltage"]
     _, masses = vehicle.mass_closure(part_masses(v, o), o.frame_base_mass, o.frame_fraction)
     powers = {
@@ -78,15 +78,19 @@ def catalogue_breakdown(space: SizingSpace, found: Design, o: SizingOptions) -> 
     return masses, powers
 
 
+def _fields(space: SizingSpace, o: SizingOptions) -> dict[str, float]:
+    """The prepared fields of a one-candidate space as floats."""
+    return {k: float(np.ravel(a)[0]) for axis in space.axes for k, a in prepared_fields(axis, o).items()}
+
+
 def evaluate_catalogue(choice: Mapping[str, Any], options: SizingOptions, catalogue: Catalogue) -> dict[str, Any]:
     """A design named by catalogue parts, evaluated with the full sizing constraint set."""
     space = catalogue_space(catalogue, choice)
     found = design(space, options, 0)
     masses, _ = catalogue_breakdown(space, found, options)
-    row = catalogue.get("engines", choice["engine"])
-    bsfc = to_si(float(row["bsfc_g_per_kwh"]), "g_per_kwh")
+    idle, marginal = fuel_line.line(_fields(space, options), options.part_load_fuel)
     flat = found.to_dict()
-    flow = vehicle.fuel_flow(found.figures["hover_power"], bsfc, options.conversion_efficiency, options.idle_fuel_flow)
+    flow = vehicle.fuel_flow(found.figures["hover_power"], marginal, options.conversion_efficiency, idle)
     out = {"form": "catalogue", "aircraft": "hybrid", **{k: flat[k] for k in CATALOGUE_KEYS if k in flat},
            "fuel_kg": flat["fuel_mass_kg"], "take_off_mass_kg": flat["take_off_mass_kg"],
            "hover_power_w": flat["hover_power_w"], "endurance_min": flat["endurance_min"],

@@ -10,12 +10,12 @@ following); ``rules`` and ``mpc_qp``, the managers of the mission harness (:func
 
 Simulated hover endurance: the design hovers at ``mass_points`` masses between take-off
 and dry (``window_s`` each); the simulated fuel flow over the quasi-static one of sizing
-for the power the unit delivered (``P_unit bsfc / eta_conv``) at each mass, interpolated in
-mass, scales the quasi-static fuel flow in the same burn-off integral (a battery share of the
-load is reported, not extrapolated: the battery cannot carry it for the whole hover). The terms
-of the ratio are the engine's BSFC at its operating point (Willans line with idle flow, against
-the catalogue's one figure) and the generator-rectifier-diode efficiency (against
-``conversion_efficiency``).
+for the power the unit delivered (:func:`hardware.fuel_flow`: the engine's part-load line at shaft
+power ``P_unit / eta_conv``, or the catalogue BSFC with ``part_load_fuel = 0``) at each mass,
+interpolated in mass, scales the quasi-static fuel flow in the same burn-off integral (a battery
+share of the load is reported, not extrapolated: the battery cannot carry it for the whole hover).
+The terms of the ratio are the simulated engine's BSFC against sizing's at the shaft power each
+puts on the engine, and the generator-rectifier-diode efficiency (against ``conversion_efficiency``).
 """
 
 from __future__ import annotations
@@ -56,6 +56,9 @@ from hybriddesign.studies.registry import RunContext, Study, StudyResult, regist
 ROLES = ("engine", "generator", "rectifier", "battery", "bus")
 MANAGERS = ("pid", "rules", "mpc_qp")
 TERMS = ("engine_load_pct", "bsfc_term_pct", "conversion_term_pct", "battery_share_pct", "fallbacks")  # per design
+SIZING_FUEL = {1: "its engine's part-load Willans line, the simulated engine's own (idle flow scaled from the G320RC, "
+                  "slope matched to the catalogue BSFC at 82.5 % of rated power)",
+               0: "its engine's catalogue BSFC at every load (thesis eq. 3.2)"}  # by SizingOptions.part_load_fuel
 LOAD_SAMPLE_S = 0.05  # a flown mission's bus power is handed to the power-train at 20 Hz (piecewise linear)
 
 
@@ -133,17 +136,12 @@ def _shaft_power(frame: pd.DataFrame) -> np.ndarray:
     return frame["torque_lag"].to_numpy() * frame["speed"].to_numpy()
 
 
-def _quasi_static_rate(hw: hwm.Hardware) -> float:
-    """Sizing's fuel per joule of bus energy, kg/J (``bsfc / conversion_efficiency``)."""
-    return hw.design["fuel_flow_kg_per_h"] / 3600.0 / hw.design["hover_power_w"]
-
-
 def burn_time(hw: hwm.Hardware, m_high: float, m_low: float, ratio: Any = None) -> float:
     """Hover time burning from ``m_high`` to ``m_low`` kg, s; the fuel flow of sizing times ``ratio(m)``."""
     if m_high <= m_low:
         return 0.0
     m = np.linspace(m_low, m_high, 401)
-    flow = _quasi_static_rate(hw) * hover_power(hw, m) * (1.0 if ratio is None else ratio(m))
+    flow = hwm.fuel_flow(hw, hover_power(hw, m)) * (1.0 if ratio is None else ratio(m))
     return float(np.trapezoid(1.0 / flow, m))
 
 
@@ -169,22 +167,24 @@ def hover_check(hw: hwm.Hardware, opt: FlightOptions) -> dict[str, Any]:
         w = (t >= edges[k] + 0.75 * opt.window_s) & (t < edges[k + 1] - 0.05)
         shaft, fuel = _shaft_power(f[w]).mean(), f["fuel_mass_flow"][w].mean()
         unit = p - (f["battery_current"][w] * f["bus_voltage"][w]).mean()  # the power unit's part of the load
+        static = float(hwm.fuel_flow(hw, unit))
         rows.append({"mass_kg": m, "hover_power_w": p, "unit_power_w": unit, "fuel_flow_g_per_h": fuel * 3.6e6,
-                     "quasi_static_fuel_flow_g_per_h": _quasi_static_rate(hw) * unit * 3.6e6,
-                     "bsfc_g_per_kwh": fuel / shaft * 3.6e9, "conversion_efficiency": unit / shaft,
+                     "quasi_static_fuel_flow_g_per_h": static * 3.6e6, "bsfc_g_per_kwh": fuel / shaft * 3.6e9,
+                     "quasi_static_bsfc_g_per_kwh": static / unit * hw.options.conversion_efficiency * 3.6e9,
+                     "conversion_efficiency": unit / shaft,
                      "battery_share": 1.0 - unit / p, "speed_rpm": f["speed_rpm"][w].mean(),
                      "throttle": f["throttle"][w].mean()})
     table = pd.DataFrame(rows)
     ratio = (table["fuel_flow_g_per_h"] / table["quasi_static_fuel_flow_g_per_h"]).to_numpy()
     simulated = burn_time(hw, m0, dry, lambda m: np.interp(m, masses[::-1], ratio[::-1]))
     static = burn_time(hw, m0, dry)
-    bsfc = _quasi_static_rate(hw) * hw.options.conversion_efficiency * 3.6e9
     calls = run.diagnostics.get(opt.manager)
     fallbacks = int(calls["fallback"].sum()) if calls is not None and "fallback" in calls else 0
     return {"manager": opt.manager, "fallbacks": fallbacks, "table": table, "quasi_static_min": static / 60.0,
+            "part_load_fuel": hw.options.part_load_fuel,
             "simulated_min": simulated / 60.0,
             "sizing_min": hw.design["endurance_min"], "ratio": ratio, "masses": masses,
-            "bsfc_term_pct": 100.0 * (table["bsfc_g_per_kwh"].mean() / bsfc - 1.0),
+            "bsfc_term_pct": 100.0 * (table["bsfc_g_per_kwh"].mean() / table["quasi_static_bsfc_g_per_kwh"].mean() - 1.0),
             "conversion_term_pct": 100.0 * (hw.options.conversion_efficiency / table["conversion_efficiency"].mean() - 1.0),
             "battery_share_pct": 100.0 * table["battery_share"].mean(), "run_s": run.settings.get("run_s"),
             "engine_load_pct": 100.0 * (table["unit_power_w"] / table["conversion_efficiency"]).mean()
@@ -198,9 +198,9 @@ def hover_note(name: str, h: dict[str, Any]) -> str:
     diff = 100.0 * (h["simulated_min"] / h["quasi_static_min"] - 1.0)
     return (f"{name}: quasi-static hover endurance {h['quasi_static_min']:.1f} min (sizing reports "
             f"{h['sizing_min']:.1f} min), simulated with the {h['manager']} manager {h['simulated_min']:.1f} min ({diff:+.1f} %). "
-            f"Terms of the fuel-flow ratio: the engine's BSFC at its operating point against the catalogue figure "
-            f"{h['bsfc_term_pct']:+.1f} % (Willans line with idle flow, scaled from the G320RC and matched at 82.5 % of "
-            f"rated power), the simulated generator-rectifier-diode efficiency against conversion_efficiency "
+            f"Terms of the fuel-flow ratio: the simulated engine's BSFC against sizing's at the shaft power each puts "
+            f"on the engine {h['bsfc_term_pct']:+.1f} % (sizing burns by {SIZING_FUEL[h['part_load_fuel']]}), the "
+            f"simulated generator-rectifier-diode efficiency against conversion_efficiency "
             f"{h['conversion_term_pct']:+.1f} % (fuel flow up where positive); the battery carried "
             f"{h['battery_share_pct']:.2f} % of the load (left out of the endurance).")
 
@@ -456,7 +456,7 @@ def codesign(study: Study, ctx: RunContext) -> StudyResult:
               "front_cost": cost_front, "trajectory": pd.DataFrame({
                   "time_min": best.time[:-1] / 60, "load_w": best.load_trajectory, "generator_w": best.generator_trajectory,
                   "battery_wh": best.energy_trajectory[:-1] / 3600})}
-    notes = [hover_note("catalogue optimum", checks[0]), _rerank_note(ranked, opt.manager),
+    notes = [hover_note("catalogue optimum", checks[0]), _rerank_note(ranked, opt.manager, o.part_load_fuel),
              _codesign_note(metrics, ranked, base, best, cost_front, opt), _flown_note(metrics, flown)]
     return StudyResult(metrics=metrics, tables=tables, notes=notes,
                        figures={"codesign": _codesign_figure(ranked, mass_front, base, best)})
@@ -493,7 +493,7 @@ def _front_table(front: list, caps: list[float]) -> pd.DataFrame:
                          for cap, r in zip(caps, front)])
 
 
-def _rerank_note(ranked: pd.DataFrame, manager: str) -> str:
+def _rerank_note(ranked: pd.DataFrame, manager: str, part_load_fuel: int) -> str:
     """Why each design's simulated hover endurance differs from its quasi-static one, term by term."""
     rows = "; ".join(
         f"rank {r.quasi_static_rank}: {100 * (r.simulated_endurance_min / r.quasi_static_endurance_min - 1):+.1f} % "
@@ -506,11 +506,15 @@ def _rerank_note(ranked: pd.DataFrame, manager: str) -> str:
            "battery carries part of the hover though the plan gives it none, and the engine runs lighter still."
            ) if manager == "mpc_qp" else ""
     return ("Simulated against quasi-static hover endurance of the top designs, with the terms of the fuel-flow "
-            "ratio: sizing burns every design's fuel at its engine's catalogue BSFC and conversion_efficiency "
-            "whatever the load; the simulated engine is a Willans line with idle flow matched to that BSFC at 82.5 % "
-            "of rated power, so its BSFC grows as it runs lighter, and the simulated generator-rectifier-diode "
-            "efficiency is the design's own. A design that loads its engine lightly in hover loses endurance unless "
-            "its conversion gains it back." + mpc + " " + rows + ".")
+            f"ratio: sizing burns every design's fuel by {SIZING_FUEL[part_load_fuel]} through conversion_efficiency; "
+            "the simulated engine is a Willans line with idle flow matched to the catalogue BSFC at 82.5 % of rated "
+            "power, so its BSFC grows as it runs lighter, and the simulated generator-rectifier-diode efficiency is "
+            "the design's own. "
+            + ("Both burn by the same line, so the BSFC term is the operating point alone: a conversion better than "
+               "conversion_efficiency runs the engine lighter, where the line's BSFC is higher, and gives back more "
+               "than that costs." if part_load_fuel else
+               "A design that loads its engine lightly in hover loses endurance unless its conversion gains it back.")
+            + mpc + " " + rows + ".")
 
 
 def _codesign_note(m: dict, ranked: pd.DataFrame, base: cd.CodesignResult, best: cd.CodesignResult,
