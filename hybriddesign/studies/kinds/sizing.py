@@ -67,7 +67,7 @@ class SizingStudyOptions(pydantic.BaseModel):
     workers: int = pydantic.Field(2, ge=1, le=64, description="search threads (run --jobs N overrides)")
     refine: bool = pydantic.Field(False, description=(
         "refine the chosen design by the warm-started mixed-integer search (fuel mass continuous between "
-        "the grid's ends)"))
+        "the grid's ends), started from the grid's optimum among the parts of its top 20 designs"))
     check_grades: bool = pydantic.Field(True, description=(
         "search the design payload again without the grade-C (and D) catalogue rows: does the optimum survive?"))
 
@@ -224,7 +224,8 @@ def sizing(study: Study, ctx: RunContext) -> StudyResult:
                      f"{chosen.figures['take_off_mass']:.2f} kg.")
         if opt.refine:
             with ctx.stage("refine"):
-                refined = warm_started_search(at_design, options, opt.objective)
+                # the whole fuel grid in the coarse screen, so that the chosen design's parts are among those refined
+                refined = warm_started_search(at_design, options, opt.objective, fuel_points=max(2, len(opt.fuel_kg)))
             ctx.record_solver("bonmin (warm-started)", status=refined.status, seconds=refined.seconds)
             metrics.update(_refined_metrics(refined))
             notes.append(_refined_note(refined, chosen, opt.objective))
@@ -285,7 +286,7 @@ def _refined_note(refined: Any, chosen: Any, objective: str) -> str:
     d = refined.design
     same = all(getattr(d, k) == getattr(chosen, k) for k in (*PART_AXES, "rotors"))
     found = f"the same parts, fuel {d.fuel_mass:.3g} kg" if same else _summary(d)
-    return (f"Mixed-integer refinement ({objective}, bonmin warm-started from a coarse exhaustive search, "
+    return (f"Mixed-integer refinement ({objective}, bonmin warm-started from the grid search, "
             f"{refined.seconds:.1f} s, {refined.status}): {found}; endurance {d.figures['endurance'] / 60:.1f} min "
             f"against the grid's {chosen.figures['endurance'] / 60:.1f} min.")
 
