@@ -11,7 +11,8 @@ and the power split of its mission, a hover flown until the usable fuel is gone,
   catalogue parts), the fuel system with ``F``;
 - hover power ``P(m)`` of the propulsor's test curve at the air density
   (:func:`vehicle.propulsor_power`, rounded corner), mass falling with the fuel burnt by the
-  engine's Willans line (``idle + P_gen / (eta_conv eta_W H)``, :func:`vehicle.fuel_flow`);
+  engine's Willans line (``idle + P_gen / (eta_conv eta_W H)``, :func:`vehicle.fuel_flow`), its idle flow
+  scaled with ``G`` as :mod:`~hybriddesign.sizing.fuel_line` scales it with the rated power (the slope stays);
 - the battery supplies ``P - P_gen`` within its C rate and keeps, at every instant, the
   energy to hover ``landing_time`` on the battery alone (failure-aware) above the SoC window;
 - the unit sustains the climb power at take-off; full thrust over weight at least
@@ -42,7 +43,9 @@ class CodesignModel:
     ``fixed_mass`` is every mass term but frame, battery, fuel, fuel system and the
     engine-generator set; ``battery_specific_mass`` kg/J of rated energy,
     ``unit_specific_mass`` kg/W of rated generator power; ``curve`` the propulsor
-    test curve (N, W at 50/75/100 %) and ``density`` the air density.
+    test curve (N, W at 50/75/100 %) and ``density`` the air density; ``idle_fuel_flow``
+    kg/s and ``marginal_bsfc`` kg/J the catalogue engine's Willans line, at ``start``'s
+    generator power.
     """
 
     rotors: int
@@ -126,9 +129,10 @@ def solve(m: CodesignModel, nodes: int = 40, fixed: bool = False, warm: Codesign
     p.subject_to(mass[0] == m0)
     p.subject_to(stored[0] == energy)
     reserve = (1.0 - m.soc_window) * energy
+    idle = m.idle_fuel_flow * gen / s["generator_power"]  # the engine is rated for the generator (resized)
     for k in range(nodes):
         load = hover_power(m, mass[k])
-        flow = vehicle.fuel_flow(split[k], m.marginal_bsfc, m.conversion_efficiency, m.idle_fuel_flow)
+        flow = vehicle.fuel_flow(split[k], m.marginal_bsfc, m.conversion_efficiency, idle)
         p.subject_to(mass[k + 1] == mass[k] - flow * dt)
         p.subject_to(stored[k + 1] == stored[k] - (load - split[k]) * dt)
         p.subject_to(split[k] <= gen)

@@ -547,7 +547,8 @@ def _flown_note(m: dict, flown: dict) -> str:
             f"optimum hovers {m['codesign_simulated_endurance_min']:.1f} min with the {flown['manager']} manager "
             f"({flown['quasi_static_min']:.1f} min quasi-static): {m['codesign_gain_pct']:+.1f} % on the "
             f"catalogue optimum flown with the same manager ({m['catalogue_optimum_simulated_endurance_min']:.1f} min). "
-            "The NLP's figure is lower than the quasi-static one because its Willans line has the engine's idle flow.")
+            f"The NLP's own figure is {m['codesign_endurance_min']:.1f} min: it burns by the engine's Willans line, the "
+            "idle flow scaled with the rated generator power as the resized engine's.")
 
 
 def _codesign_figure(ranked: pd.DataFrame, front: list, base: cd.CodesignResult, best: cd.CodesignResult) -> Figure:
