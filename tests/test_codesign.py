@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from hybriddesign.sizing import codesign as cd
+from hybriddesign.sizing import fuel_line
 from hybriddesign.sizing import hardware as hw
 from hybriddesign.studies import config as cfg
 from hybriddesign.studies.kinds import codesign as kind
@@ -38,7 +39,7 @@ def test_simulated_engine_burns_by_the_sizing_fuel_line_so_conversion_is_the_gap
     flow; what remains between the endurances is the conversion (the design's own, against conversion_efficiency)."""
     t = hover["table"]
     shaft = t["unit_power_w"] / t["conversion_efficiency"]
-    line = hw.fuel_flow(hardware, shaft * hardware.options.conversion_efficiency) * 3.6e6
+    line = fuel_line.design_fuel_flow(hardware, shaft * hardware.options.conversion_efficiency) * 3.6e6
     assert np.allclose(line, t["fuel_flow_g_per_h"], rtol=1e-6)  # steady hover: the same line, to round-off
     assert abs(hover["battery_share_pct"]) < 0.5  # the PID holds the bus at the battery's OCV: charge-sustaining
     assert hover["conversion_term_pct"] < -5.0 and hover["simulated_min"] > hover["quasi_static_min"]

@@ -66,7 +66,7 @@ def test_a_designs_sizing_fuel_flow_is_its_engines_at_hover():
     speed = e.max_power / e.max_torque
     simulated = float(em.fuel_mass_flow(e, _throttle_for(e, power / h.options.conversion_efficiency, speed), speed))
     assert h.design["fuel_flow_kg_per_h"] / 3600.0 == pytest.approx(simulated, rel=1e-9)
-    assert float(hw.fuel_flow(h, power)) * 3600.0 == pytest.approx(h.design["fuel_flow_kg_per_h"], rel=1e-12)
+    assert float(fuel_line.design_fuel_flow(h, power)) * 3600.0 == pytest.approx(h.design["fuel_flow_kg_per_h"], rel=1e-12)
 
 
 @settings(max_examples=60, deadline=None)

@@ -211,7 +211,7 @@ def resized(hw: Any, result: CodesignResult, catalogue: Any = None) -> Any:
     (:func:`hardware.engine_from_row`); the generator is the same machine rated for the new
     continuous power; the design's take-off mass and fuel are the NLP's.
     """
-    from hybriddesign.sizing import hardware
+    from hybriddesign.sizing import fuel_line, hardware
     from hybriddesign.sizing.catalogue import load_catalogue
 
     m, parts = model(hw), dict(hw.parts)
@@ -229,7 +229,7 @@ def resized(hw: Any, result: CodesignResult, catalogue: Any = None) -> Any:
     new = replace(hw, parts=parts, provenance={})
     power = float(hardware.hover_power(hw, result.take_off_mass))
     design = {**hw.design, "take_off_mass_kg": result.take_off_mass, "fuel_kg": result.fuel, "hover_power_w": power,
-              "fuel_flow_kg_per_h": float(hardware.fuel_flow(new, power)) * 3600.0, "endurance_min": float("nan")}
+              "fuel_flow_kg_per_h": float(fuel_line.design_fuel_flow(new, power)) * 3600.0, "endurance_min": float("nan")}
     return replace(new, design=design)
 
 

@@ -96,17 +96,6 @@ def hover_power(hw: Hardware, mass: Any) -> Any:
                                                hw.drive_efficiency)
 
 
-def fuel_flow(hw: Hardware, power: Any) -> Any:
-    """Sizing's fuel flow, kg/s, of a hybrid design's unit delivering bus ``power`` W: its engine's Willans line (the
-    line sizing burns by, :mod:`fuel_line`) through ``conversion_efficiency``; with ``part_load_fuel = 0`` the
-    design's fuel per joule at hover, the catalogue BSFC over ``conversion_efficiency`` (thesis eq. 3.2)."""
-    o, e = hw.options, hw.parts["engine"]
-    if o.part_load_fuel:
-        return vehicle.fuel_flow(power, 1.0 / (e.fuel_efficiency * e.fuel_heating_value), o.conversion_efficiency,
-                                 e.fuel_density * e.idle_fuel_flow)
-    return hw.design["fuel_flow_kg_per_h"] / 3600.0 / hw.design["hover_power_w"] * power
-
-
 class _Builder:
     """Collects the parameter values of one part and their provenance."""
 
@@ -461,5 +450,5 @@ def _assemble(built: list, result: Mapping[str, Any], flight: Mapping[str, Any])
     return Hardware(parts, provenance, result, **flight)
 
 
-__all__ = ["Hardware", "HardwareError", "hover_power", "fuel_flow", "TEMPLATES", "engine_from_row", "generator_from_row", "battery_params",
+__all__ = ["Hardware", "HardwareError", "hover_power", "TEMPLATES", "engine_from_row", "generator_from_row", "battery_params",
            "bus_params", "propulsor_from_row", "airframe_params", "resolve", "load"]

@@ -10,7 +10,7 @@ following); ``rules`` and ``mpc_qp``, the managers of the mission harness (:func
 
 Simulated hover endurance: the design hovers at ``mass_points`` masses between take-off
 and dry (``window_s`` each); the simulated fuel flow over the quasi-static one of sizing
-for the power the unit delivered (:func:`hardware.fuel_flow`: the engine's part-load line at shaft
+for the power the unit delivered (:func:`fuel_line.design_fuel_flow`: the engine's part-load line at shaft
 power ``P_unit / eta_conv``, or the catalogue BSFC with ``part_load_fuel = 0``) at each mass,
 interpolated in mass, scales the quasi-static fuel flow in the same burn-off integral (a battery
 share of the load is reported, not extrapolated: the battery cannot carry it for the whole hover).
@@ -44,7 +44,7 @@ from hybriddesign.powertrain import topologies
 from hybriddesign.sim import harness, profiles
 from hybriddesign.sim.simulate import SimResult, simulate
 from hybriddesign.sizing import codesign as cd
-from hybriddesign.sizing import evaluate
+from hybriddesign.sizing import evaluate, fuel_line
 from hybriddesign.sizing import hardware as hwm
 from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.evaluate import SizingOptions
@@ -141,7 +141,7 @@ def burn_time(hw: hwm.Hardware, m_high: float, m_low: float, ratio: Any = None) 
     if m_high <= m_low:
         return 0.0
     m = np.linspace(m_low, m_high, 401)
-    flow = hwm.fuel_flow(hw, hover_power(hw, m)) * (1.0 if ratio is None else ratio(m))
+    flow = fuel_line.design_fuel_flow(hw, hover_power(hw, m)) * (1.0 if ratio is None else ratio(m))
     return float(np.trapezoid(1.0 / flow, m))
 
 
@@ -167,7 +167,7 @@ def hover_check(hw: hwm.Hardware, opt: FlightOptions) -> dict[str, Any]:
         w = (t >= edges[k] + 0.75 * opt.window_s) & (t < edges[k + 1] - 0.05)
         shaft, fuel = _shaft_power(f[w]).mean(), f["fuel_mass_flow"][w].mean()
         unit = p - (f["battery_current"][w] * f["bus_voltage"][w]).mean()  # the power unit's part of the load
-        static = float(hwm.fuel_flow(hw, unit))
+        static = float(fuel_line.design_fuel_flow(hw, unit))
         rows.append({"mass_kg": m, "hover_power_w": p, "unit_power_w": unit, "fuel_flow_g_per_h": fuel * 3.6e6,
                      "quasi_static_fuel_flow_g_per_h": static * 3.6e6, "bsfc_g_per_kwh": fuel / shaft * 3.6e9,
                      "quasi_static_bsfc_g_per_kwh": static / unit * hw.options.conversion_efficiency * 3.6e9,
