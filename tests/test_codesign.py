@@ -34,14 +34,26 @@ def test_quasi_static_burn_off_integral_is_the_sizing_endurance(hover):
     assert hover["quasi_static_min"] == pytest.approx(hover["sizing_min"], rel=1e-3)
 
 
-def test_simulated_engine_burns_by_the_sizing_fuel_line_so_conversion_is_the_gap(hover, hardware):
+def test_simulated_hover_endurance_agrees_with_sizing_within_three_percent(hover):
+    """The default sizing (the thesis' constant BSFC and 0.76 conversion) against the simulated design."""
+    assert abs(hover["simulated_min"] / hover["quasi_static_min"] - 1.0) < 0.03
+    assert abs(hover["battery_share_pct"]) < 0.5  # the PID holds the bus at the battery's OCV: charge-sustaining
+
+
+@pytest.fixture(scope="module")
+def part_load(hardware):
+    h = dataclasses.replace(hardware, options=hardware.options.replace(part_load_fuel=1))
+    return h, kind.hover_check(h, kind.FlightOptions(**FAST))
+
+
+def test_simulated_engine_burns_by_the_sizing_fuel_line_so_conversion_is_the_gap(part_load):
     """Sizing's part-load line is the simulated engine's: at the simulated shaft power it gives the simulated fuel
     flow; what remains between the endurances is the conversion (the design's own, against conversion_efficiency)."""
+    hardware, hover = part_load
     t = hover["table"]
     shaft = t["unit_power_w"] / t["conversion_efficiency"]
     line = fuel_line.design_fuel_flow(hardware, shaft * hardware.options.conversion_efficiency) * 3.6e6
     assert np.allclose(line, t["fuel_flow_g_per_h"], rtol=1e-6)  # steady hover: the same line, to round-off
-    assert abs(hover["battery_share_pct"]) < 0.5  # the PID holds the bus at the battery's OCV: charge-sustaining
     assert hover["conversion_term_pct"] < -5.0 and hover["simulated_min"] > hover["quasi_static_min"]
     ratio = (1 + hover["bsfc_term_pct"] / 100) * (1 + hover["conversion_term_pct"] / 100)
     assert ratio == pytest.approx(np.mean(hover["ratio"]), rel=0.02)  # the terms explain the fuel-flow ratio

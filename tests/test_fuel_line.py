@@ -13,6 +13,7 @@ from hybriddesign.models import vehicle
 from hybriddesign.models.params import to_si
 from hybriddesign.sizing import fuel_line
 from hybriddesign.sizing import hardware as hw
+from hybriddesign.sizing import headline
 from hybriddesign.sizing.catalogue import load_catalogue
 from hybriddesign.sizing.evaluate import SizingOptions, prepared_fields
 from hybriddesign.sizing.space import SizingSpace
@@ -20,7 +21,7 @@ from hybriddesign.sizing.space import SizingSpace
 from conftest import REPO_ROOT
 
 CATALOGUE = load_catalogue()
-OPTIONS = SizingOptions()
+OPTIONS = SizingOptions(part_load_fuel=1)
 PART_LOAD = 0.4  # the codesign designs hover at 35-39 % of rated power
 
 
@@ -61,7 +62,8 @@ def test_sizing_burns_what_the_simulated_engine_burns_at_two_loads(name):
 
 
 def test_a_designs_sizing_fuel_flow_is_its_engines_at_hover():
-    h = hw.load(REPO_ROOT / "examples" / "designs" / "hybrid_hexa_catalogue.toml")
+    data = headline.read_design(REPO_ROOT / "examples" / "designs" / "hybrid_hexa_catalogue.toml")
+    h = hw.load({**data, "options": {**data.get("options", {}), "part_load_fuel": 1}})
     e, power = h.parts["engine"], h.design["hover_power_w"]
     speed = e.max_power / e.max_torque
     simulated = float(em.fuel_mass_flow(e, _throttle_for(e, power / h.options.conversion_efficiency, speed), speed))

@@ -28,11 +28,11 @@ def test_sizing_nlp_graph_has_no_hard_switch():
     one softplus per rounded corner, the curve knot of hover and peak power, the four
     segment clamps of the closed-form endurance (constant BSFC, part_load_fuel = 0) and the
     four smooth minima of margins (generator thermal, engine power, battery current over
-    three generator limits); with the part-load fuel line (the default) the endurance is a
+    three generator limits); with the part-load fuel line (part_load_fuel = 1) the endurance is a
     quadrature of the hover power instead, one rounded knot per node."""
     assert nlp_counts(dataclasses.replace(OPTIONS, part_load_fuel=0)) == {"OP_FMAX": 10, "OP_FABS": 10}
     nodes = 2 + OPTIONS.quadrature_nodes + 4
-    assert nlp_counts(OPTIONS) == {"OP_FMAX": nodes, "OP_FABS": nodes}
+    assert nlp_counts(dataclasses.replace(OPTIONS, part_load_fuel=1)) == {"OP_FMAX": nodes, "OP_FABS": nodes}
 
 
 def test_exact_figures_keep_their_switches():
@@ -45,7 +45,7 @@ def test_exact_figures_keep_their_switches():
 
     constant = counts(dataclasses.replace(OPTIONS, part_load_fuel=0))
     assert constant["OP_IF_ELSE_ZERO"] == 4 and constant["OP_FMIN"] == 6 and constant["OP_FMAX"] == 2
-    part_load = counts(OPTIONS)  # the curve's knot at each quadrature node, beside hover and peak power
+    part_load = counts(dataclasses.replace(OPTIONS, part_load_fuel=1))  # the curve's knot at each quadrature node, beside hover and peak power
     assert part_load["OP_IF_ELSE_ZERO"] == 2 * (2 + OPTIONS.quadrature_nodes) and part_load["OP_FMIN"] == 4
 
 

@@ -47,9 +47,11 @@ class SizingOptions(Params):
     fuel_system_fraction: float = quantity("1", 0.15, ge=0, doc="assumed: tank and lines per kg of fuel")
     usable_fuel_fraction: float = quantity("1", 0.95, gt=0, le=1, doc="assumed: fuel that can be drawn from the tank")
     conversion_efficiency: float = quantity("1", 0.76, gt=0, le=1, doc="generator + rectifier; thesis sec. 6.2: 1500 W / 1980 W")
-    part_load_fuel: int = quantity("count", 1, ge=0, le=1, integer=True, doc=(
-        "1: each engine burns by its part-load line, its simulated engine's (sizing.fuel_line; endurance by "
-        "quadrature); 0: the catalogue BSFC at every load (thesis eq. 3.2, sec. 3.3; endurance in closed form)"))
+    part_load_fuel: int = quantity("count", 0, ge=0, le=1, integer=True, doc=(
+        "0: the catalogue BSFC at every load (thesis eq. 3.2, sec. 3.3; endurance in closed form); 1: each engine "
+        "burns by its part-load line, its simulated engine's (sizing.fuel_line; endurance by quadrature). 0 by "
+        "default while conversion_efficiency is the thesis' fixed 0.76: the simulated designs convert at 0.86-0.90, "
+        "and the part-load line alone moves the quasi-static endurance 10 % below the simulated one"))
     quadrature_nodes: int = quantity("count", 8, ge=2, integer=True, doc=(
         "Gauss-Legendre nodes when part_load_fuel = 1: 8 match 64 to 1e-15 on every feasible design of the full "
         "catalogue (benchmarks.sizing problem; their hover stays below the propulsor curve's knot)"))
