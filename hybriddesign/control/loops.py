@@ -93,6 +93,23 @@ def held_point(topo: Topology, reference: float, load: Mapping[str, float], soc:
                              solve_for=["throttle_cmd"], guess={"v_bus": reference, "generator_current": current})
 
 
+def sharing_held_point(converter: dcdc.ConverterParams, bus: BusParams, topo: Topology, reference: float,
+                       load: Mapping[str, float], soc: float) -> SteadyState:
+    """Steady state of a semi-active topology with its converters' references tied (``rigs.shared_reference``:
+    input ``converter_ref``) with the bus held at ``reference`` by that reference, as the centralised
+    load-sharing PI holds it (eq. 5.17-5.21); the search starts at the reference that delivers the load
+    current shared equally with the battery idle (:func:`rigs.converter_reference`)."""
+    full = topo.plant.unpack("disturbances", topo.plant.pack("disturbances", load))
+    current = full["load_current"] + full["load_conductance"] * reference + full["load_power"] / reference
+    converters = [n for n in topo.plant.states if n.startswith("v_converter_")]
+    if not current / len(converters) < converter.current_limit:
+        raise RuntimeError(f"{topo.plant.name}: load current {current:g} A at {reference:g} V: beyond the "
+                           f"{len(converters)} converters' current limit {converter.current_limit:g} A each")
+    start = rigs.converter_reference(converter, bus, reference, current / len(converters))
+    return topo.steady_state({"converter_ref": start}, load, soc=soc, targets={"bus_voltage": reference},
+                             solve_for=["converter_ref"], guess={**dict.fromkeys(converters, start), "v_dc": reference})
+
+
 def bus_process(hardware: Mapping, point: SteadyState, lags: Sequence[float]) -> BusVoltageProcess:
     """The eq. 5.5 process at a steady state of the passive plant (fig. 5.4, eq. 5.3-5.8).
 

@@ -5,7 +5,8 @@
   current and voltage, the plant of fig. 5.9;
 - :class:`LoadSharingRig` (preset kind ``load_sharing``): what the load-sharing loop of
   fig. 5.10 needs beyond converter, bus and battery (run on ``topologies.semi_active_bus``);
-- :func:`with_sensor_lags`: any plant with first-order sensors on chosen outputs;
+- :func:`with_sensor_lags`: any plant with first-order sensors on chosen outputs (:func:`sensed_point`: a
+  steady state of it);
 - :func:`shared_reference`: a semi-active topology with its converters' references one input
   (what the centralised load-sharing PI writes to all of them);
 - :func:`buck_duty`, :func:`converter_reference`, :func:`onset_soc`: the steady duty,
@@ -17,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import ClassVar, Mapping
+from typing import ClassVar, Mapping, Sequence
 
 import casadi as ca
 from scipy import optimize
@@ -26,7 +27,7 @@ from hybriddesign.models import battery as bat
 from hybriddesign.models import dcdc
 from hybriddesign.models.bus import BusParams
 from hybriddesign.models.params import Params, quantity
-from hybriddesign.powertrain.plant import Exposed, Plant, assemble
+from hybriddesign.powertrain.plant import Exposed, Plant, SteadyState, assemble
 from hybriddesign.powertrain.topologies import Topology
 
 BUCK_STATES = ("inductor_current", "output_voltage", "duty_applied")
@@ -90,6 +91,13 @@ def with_sensor_lags(plant: Plant, lags: Mapping[str, float]) -> Plant:
 
     return assemble(f"{plant.name}_sensed", [*plant.states, *measured], plant.inputs, plant.disturbances, equations,
                     defaults=plant.defaults, parameters=parameters, scales=plant.scales)
+
+
+def sensed_point(point: SteadyState, outputs: Sequence[str]) -> SteadyState:
+    """``point`` of a plant as a steady state of it :func:`with_sensor_lags` on ``outputs``: each sensor settled
+    at its output's value (state and output ``<name>_measured``)."""
+    measured = {f"{name}_measured": point.outputs[name] for name in outputs}
+    return dataclasses.replace(point, states={**point.states, **measured}, outputs={**point.outputs, **measured})
 
 
 def shared_reference(topo: Topology, prefix: str = "converter_ref_", name: str = "converter_ref") -> Topology:

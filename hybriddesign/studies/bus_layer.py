@@ -43,7 +43,7 @@ import pydantic
 from hybriddesign import presets
 from hybriddesign.control import loops
 from hybriddesign.control.laws import HostLaw
-from hybriddesign.control.mpc.bus import BusMPC, BusWeights, HostPID, schedule_points
+from hybriddesign.control.mpc.bus import THROTTLE, Actuator, BusMPC, BusWeights, HostPID, schedule_points
 from hybriddesign.control.mpc.bus_estimator import Measurement
 from hybriddesign.powertrain import plant as plant_mod
 from hybriddesign.powertrain.topologies import Topology
@@ -105,13 +105,14 @@ def pulses(opt: FastLayerOptions) -> tuple[Signal, list[float], float]:
     return piecewise_linear(times, values), edges, t
 
 
-def held_level(topo: Topology, reference: float, load: float, soc: float) -> float:
-    """The bus voltage the power unit holds at ``load`` [W] within a pulse (module doc)."""
-    point = schedule_points(topo, reference, [load], soc)[0]
-    if point.inputs["throttle_cmd"] < 1.0:
+def held_level(topo: Topology, reference: float, load: float, soc: float, actuator: Actuator = THROTTLE) -> float:
+    """The bus voltage the power unit holds at ``load`` [W] within a pulse (module doc), the actuator at its
+    upper limit where it cannot hold the reference (full throttle, the converters' highest reference)."""
+    point = schedule_points(topo, reference, [load], soc, actuator)[0]
+    if point.inputs[actuator.input] < actuator.upper:
         return reference
     fixed = {"soc": soc, POLARISATION: 0.0}
-    return plant_mod.steady_state(topo.plant, {"throttle_cmd": 1.0}, {"load_power": load}, point.states,
+    return plant_mod.steady_state(topo.plant, {actuator.input: actuator.upper}, {"load_power": load}, point.states,
                                   fixed=fixed).outputs["bus_voltage"]
 
 
@@ -124,8 +125,9 @@ def sequence_text(opt: FastLayerOptions) -> str:
 
 
 def edge_figures(run: SimResult, edges: list[float], levels: list[float], t_end: float, band: float,
-                 reference: float, preview_s: float) -> dict[str, float]:
-    """Worst dip, longest recovery and settling over the edges, throttle travel (module doc)."""
+                 reference: float, preview_s: float, input_name: str = "throttle_cmd") -> dict[str, float]:
+    """Worst dip, longest recovery and settling over the edges, the travel of the input ``input_name``
+    (module doc)."""
     f = run.frame
     recovery, settling, overshoot = [], [], []
     for k, (t0, level) in enumerate(zip(edges, levels)):
@@ -138,12 +140,19 @@ def edge_figures(run: SimResult, edges: list[float], levels: list[float], t_end:
     return {"worst_dip_v": float(reference - f.bus_voltage[f.index >= edges[0]].min()),
             "overshoot_v": float(max(overshoot, default=math.nan)),
             "recovery_s": worst(recovery), "settling_s": worst(settling),
-            "effort": float(np.abs(np.diff(f.throttle_cmd.to_numpy())).sum())}
+            "effort": float(np.abs(np.diff(f[input_name].to_numpy())).sum())}
 
 
 def timing(run: SimResult, law: str) -> dict[str, float]:
     calls = run.diagnostics[law].call_s * 1e3
     return {"step_median_ms": float(calls.median()), "step_p99_ms": float(calls.quantile(0.99))}
+
+
+def mpc_calls(diagnostics: pd.DataFrame) -> dict[str, float]:
+    """An MPC's fallbacks, its calls whose preview crossed an edge and their median wall time (module doc)."""
+    switched = diagnostics.call_s[diagnostics.switched == 1] * 1e3
+    out = {"fallbacks": int(diagnostics.fallback.sum()), "switched_calls": len(switched)}
+    return {**out, "switched_step_median_ms": float(switched.median())} if len(switched) else out
 
 
 def as_options(options: Any) -> FastLayerOptions:
@@ -196,13 +205,8 @@ def fast_layer_comparison(options: Any) -> tuple[dict[str, float], list]:
             continue
         figures = {**edge_figures(run, edges, levels, t_end, opt.band_figure_v, opt.reference_v,
                                     opt.horizon * opt.period_s), **timing(run, law.name)}
-        diagnostics = run.diagnostics[law.name]
-        if "fallback" in diagnostics:
-            figures["fallbacks"] = int(diagnostics.fallback.sum())
-            switched = diagnostics.call_s[diagnostics.switched == 1] * 1e3
-            figures["switched_calls"] = len(switched)
-            if len(switched):
-                figures["switched_step_median_ms"] = float(switched.median())
+        if "fallback" in run.diagnostics[law.name]:
+            figures.update(mpc_calls(run.diagnostics[law.name]))
         out.update({f"fast_{name}_{k}": v for k, v in figures.items()})
     figures = [("fast_layer_bus", bus_figure(runs, opt, load)), ("fast_layer_step_time", step_time_figure(runs, laws))]
     if opt.drop_bounds:
@@ -276,21 +280,21 @@ def drop_figure(runs: dict[str, SimResult], opt: FastLayerOptions):
     return fig
 
 
-def bus_figure(runs: dict[str, SimResult], opt: FastLayerOptions, load: Signal):
-    """Bus voltage, throttle and load power over the pulsed sequence, one line per controller."""
-    fig, axes = new_figure("Fast layer: pulsed load steps", axis_label("time", "s"), nrows=3, sharex=True,
-                           size_in=(8, 7))
+def bus_figure(runs: dict[str, SimResult], opt: Any, load: Signal, input_name: str = "throttle_cmd",
+               input_label: str = axis_label("throttle command", ""), title: str = "Fast layer: pulsed load steps"):
+    """Bus voltage, the input ``input_name`` and load power over the pulsed sequence, one line per controller."""
+    fig, axes = new_figure(title, axis_label("time", "s"), nrows=3, sharex=True, size_in=(8, 7))
     for name, run in runs.items():
         f = run.frame
         axes[0].plot(f.index, f.bus_voltage, label=name.replace("_", " "))
-        axes[1].plot(f.index, f.throttle_cmd, label=name.replace("_", " "))
+        axes[1].plot(f.index, f[input_name], label=name.replace("_", " "))
     t = next(iter(runs.values())).frame.index.to_numpy()
     axes[2].plot(t, load(t), color="k")
     for v in opt.band_v:
         axes[0].axhline(v, color="0.6", lw=0.8, ls=":")
     axes[0].axhline(opt.reference_v, color="0.6", lw=0.8, ls="--")
     axes[0].set_ylabel(axis_label("bus voltage", "v"))
-    axes[1].set_ylabel(axis_label("throttle command", ""))
+    axes[1].set_ylabel(input_label)
     axes[2].set_ylabel(axis_label("load power", "w"))
     axes[0].legend()
     return fig

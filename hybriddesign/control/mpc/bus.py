@@ -50,10 +50,13 @@ import scipy.sparse as sp
 
 from hybriddesign.control import loops
 from hybriddesign.control.laws import HostLaw, TracedLaw
-from hybriddesign.control.mpc.bus_estimator import MEASURED, KalmanFilter, Measurement
+from hybriddesign.control.mpc.bus_estimator import KalmanFilter, Measurement
 from hybriddesign.control.mpc.ltv import QP
+from hybriddesign.models.bus import BusParams
+from hybriddesign.models.dcdc import ConverterParams
 from hybriddesign.powertrain import linear
 from hybriddesign.powertrain.plant import Plant, SteadyState
+from hybriddesign.powertrain.rigs import LoadSharingRig
 from hybriddesign.powertrain.topologies import Topology
 
 Forecast = Callable[[np.ndarray], np.ndarray]
@@ -77,6 +80,36 @@ class BusWeights:
         for name in ("voltage", "effort", "slack"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"bus weight {name} = {getattr(self, name)!r}, expected > 0")
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """What the bus MPC moves on a unit: the prediction plant's ``input`` within ``[lower, upper]``, written
+    to the simulated plant's inputs ``writes`` (the value repeated; default the input itself), and how a
+    schedule point holds the bus (``held(topo, reference, disturbances, soc)``, a steady state)."""
+
+    input: str
+    lower: float
+    upper: float
+    held: Callable[[Topology, float, Mapping[str, float], float], SteadyState]
+    writes: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.lower < self.upper:
+            raise ValueError(f"bus MPC actuator {self.input}: lower = {self.lower!r} < upper = {self.upper!r} expected")
+        if not self.writes:
+            object.__setattr__(self, "writes", (self.input,))
+
+
+THROTTLE = Actuator("throttle_cmd", 0.0, 1.0, loops.held_point)  # the passive unit (sec. 5.3)
+
+
+def sharing_actuator(converter: ConverterParams, bus: BusParams, rig: LoadSharingRig, n: int) -> Actuator:
+    """The semi-active unit's: the converters' shared voltage reference (``rigs.shared_reference``) within the
+    rig's range, written to all ``n`` converters as the load-sharing PI writes it (eq. 5.17-5.21)."""
+    return Actuator("converter_ref", rig.reference_min, rig.reference_max,
+                    functools.partial(loops.sharing_held_point, converter, bus),
+                    tuple(f"converter_ref_{k}" for k in range(1, n + 1)))
 
 
 class HostPID:
@@ -103,9 +136,11 @@ class HostPID:
         return HostLaw(self.law.name, self.law.period, self.law.reads, self.law.writes, self)
 
 
-def condensed(lin: linear.Linearisation, plant: Plant, horizon: int) -> dict[str, np.ndarray]:
+def condensed(lin: linear.Linearisation, plant: Plant, horizon: int,
+              input_name: str = "throttle_cmd") -> dict[str, np.ndarray]:
     """Bus voltage over ``horizon`` steps of a discrete linearisation, as matrices of the start
-    state, the throttle plan, the disturbance plan and a constant state disturbance ``w``.
+    state, the plan of the input ``input_name`` (keys ``throttle``, ``x_throttle`` whatever it is), the
+    disturbance plan and a constant state disturbance ``w``.
 
     ``y_k = C x_k + D u_k-1 + F d_k-1`` for ``k = 1..N`` (the output measured at a sample with
     the inputs held from the one before), ``x_k+1 = A x_k + B u_k + E d_k + w`` (deviations);
@@ -114,7 +149,7 @@ def condensed(lin: linear.Linearisation, plant: Plant, horizon: int) -> dict[str
     n, nx = horizon, lin.A.shape[0]
     row = plant.index("outputs", "bus_voltage")
     c, du, dd = lin.C[row], lin.D[row], lin.F[row]
-    b, e = lin.B[:, plant.index("inputs", "throttle_cmd")], lin.E
+    b, e = lin.B[:, plant.index("inputs", input_name)], lin.E
     powers = [np.eye(nx)]
     for _ in range(n):
         powers.append(lin.A @ powers[-1])
@@ -125,7 +160,7 @@ def condensed(lin: linear.Linearisation, plant: Plant, horizon: int) -> dict[str
         for j in range(k):
             throttle[k - 1, j] = cap[k - 1 - j] @ b
             load[k - 1, j] = cap[k - 1 - j] @ e
-        throttle[k - 1, k - 1] += du[plant.index("inputs", "throttle_cmd")]
+        throttle[k - 1, k - 1] += du[plant.index("inputs", input_name)]
         load[k - 1, k - 1] += dd
     bias = np.cumsum(cap[:-1], axis=0)  # sum_{j<k} c A^j
     x_throttle, x_load = np.zeros((n + 1, nx, n)), np.zeros((n + 1, nx, n, e.shape[1]))
@@ -195,18 +230,19 @@ class LocalModel:
     """The condensed prediction about one held point, and its QP's fixed ``P`` and ``A``."""
 
     def __init__(self, plant: Plant, point: SteadyState, period: float, horizon: int, weights: BusWeights,
-                 settings: Mapping[str, Any]) -> None:
+                 settings: Mapping[str, Any], input_name: str = "throttle_cmd") -> None:
         self.lin = linear.discretise(linear.linearise(plant, point), period)
         self.x = plant.pack("states", point.states)
-        self.u = float(point.inputs["throttle_cmd"])
+        self.u = float(point.inputs[input_name])
         self.load = float(point.disturbances.get("load_power", 0.0))
         self.y = float(point.outputs["bus_voltage"])
-        self.b = self.lin.B[:, plant.index("inputs", "throttle_cmd")]
+        self.input_index = u = plant.index("inputs", input_name)
+        self.b = self.lin.B[:, u]
         self.e = self.lin.E[:, plant.index("disturbances", "load_power")]
-        v, u = plant.index("outputs", "bus_voltage"), plant.index("inputs", "throttle_cmd")
+        v = plant.index("outputs", "bus_voltage")
         self.load_index = plant.index("disturbances", "load_power")
         self.c, self.du, self.dd = self.lin.C[v], self.lin.D[v, u], self.lin.F[v, self.load_index]
-        self.m = condensed(self.lin, plant, horizon)
+        self.m = condensed(self.lin, plant, horizon, input_name)
         self.load_gain = self.m["load"][:, :, self.load_index]
         self.P, self.A = qp_matrices(self.m["throttle"], weights)
         self.solver = osqp.OSQP()  # factorised here, once: a call only updates vectors
@@ -228,19 +264,22 @@ class LocalModel:
 
 
 class BusMPC:
-    """Throttle MPC on the bus voltage, a host-law update reading every state, the bus voltage
+    """MPC on the bus voltage through an :class:`Actuator` (the throttle, :data:`THROTTLE`, or the converters'
+    shared reference, :func:`sharing_actuator`), a host-law update reading every state, the bus voltage
     and the measured ``load_power`` (or with ``measurement`` only what :class:`Measurement` names,
-    the states estimated by a :class:`KalmanFilter`); writes ``throttle_cmd``.
+    the states estimated by a :class:`KalmanFilter`); writes the actuator's ``writes``.
 
-    ``points`` are linearisation points (held points over the load range); each call uses the
-    one whose load is nearest the measured load. ``period`` [s] is the sample time,
-    ``forecast(times)`` the load power [W] at the given times (``None``: the measured load
-    held over the horizon), ``fallback`` the bus PID whose throttle applies when the QP fails.
+    ``plant`` is the prediction plant (with the actuator's ``input``); ``points`` are linearisation points
+    (held points over the load range, :func:`schedule_points`); each call uses the one whose load is nearest
+    the measured load. ``period`` [s] is the sample time, ``forecast(times)`` the load power [W] at the given
+    times (``None``: the measured load held over the horizon), ``fallback`` the unit's traced law (the bus
+    PID, the load-sharing PI) whose first output applies when the QP fails.
     """
 
     def __init__(self, plant: Plant, points: Sequence[SteadyState], period: float, horizon: int,
                  weights: BusWeights, fallback: TracedLaw, forecast: Forecast | None = None,
-                 settings: Mapping[str, Any] | None = None, measurement: Measurement | None = None) -> None:
+                 settings: Mapping[str, Any] | None = None, measurement: Measurement | None = None,
+                 actuator: Actuator = THROTTLE) -> None:
         if not (isinstance(horizon, int) and horizon >= 1):
             raise ValueError(f"horizon = {horizon!r}, expected an integer >= 1")
         if not points:
@@ -249,7 +288,8 @@ class BusMPC:
         self.forecast, self.pid = forecast, HostPID(fallback)
         self.settings = {"verbose": False, "eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 4000,
                          "polishing": False, **dict(settings or {})}
-        self.models = [LocalModel(plant, p, period, horizon, weights, self.settings) for p in points]
+        self.actuator = actuator
+        self.models = [LocalModel(plant, p, period, horizon, weights, self.settings, actuator.input) for p in points]
         self.loads = np.array([m.load for m in self.models])
         self.measurement = measurement
         self.filters = None if measurement is None else [KalmanFilter(plant, m, period, measurement)
@@ -271,7 +311,8 @@ class BusMPC:
             w = np.zeros_like(x0) if self.last is None else model.one_step_error(x0, self.last)
             return x0, w
         kf = self.filters[k]
-        y = np.r_[self.pid.sensed, [float(signals[n]) for n in MEASURED]]
+        read = [float(signals[n]) for n in self.measurement.outputs]
+        y = np.r_[read] if self.measurement.sensor_lag is None else np.r_[self.pid.sensed, read]
         self.z = kf.initial(y) if self.last is None else kf.update(self.z, self.last[1], self.last[2], y)
         return kf.split(self.z)
 
@@ -280,8 +321,9 @@ class BusMPC:
         n, o = self.horizon, self.weights
         q = np.r_[2.0 * o.voltage * g.T @ (free - o.reference), np.full(n, o.slack)]
         q[0] -= 2.0 * o.effort * self.u_prev
-        lo = np.r_[np.zeros(n), o.v_min - free, np.full(n, -np.inf), np.zeros(n)]
-        hi = np.r_[np.ones(n), np.full(n, np.inf), o.v_max - free, np.full(n, np.inf)]
+        a = self.actuator
+        lo = np.r_[np.full(n, a.lower), o.v_min - free, np.full(n, -np.inf), np.zeros(n)]
+        hi = np.r_[np.full(n, a.upper), np.full(n, np.inf), o.v_max - free, np.full(n, np.inf)]
         return QP(P, q, A, lo, hi)
 
     def plan(self, k: int, x0: np.ndarray, load: np.ndarray, w: np.ndarray) -> tuple[QP, osqp.OSQP | None]:
@@ -329,13 +371,13 @@ class BusMPC:
         z, diagnostics = self.solve(qp, solver)
         u = float(z[0]) if z is not None else pid_u[0]
         self.last, self.u_prev = (x0, u, measured), u
-        return [u], {**diagnostics, "fallback": int(z is None), "model_load": self.loads[k],
+        return [u] * len(self.actuator.writes), {**diagnostics, "fallback": int(z is None), "model_load": self.loads[k],
                      "switched": int(solver is None)}
 
     def host_law(self, name: str = "bus_mpc") -> HostLaw:
-        states = self.plant.states if self.measurement is None else MEASURED
+        states = self.plant.states if self.measurement is None else self.measurement.outputs
         reads = (*states, *self.pid.law.reads, "load_power")
-        return HostLaw(name, self.period, tuple(dict.fromkeys(reads)), ("throttle_cmd",), self)
+        return HostLaw(name, self.period, tuple(dict.fromkeys(reads)), self.actuator.writes, self)
 
 
 def present(forecast: np.ndarray, measured: float, tol: float = 1.0) -> np.ndarray:
@@ -348,16 +390,18 @@ def present(forecast: np.ndarray, measured: float, tol: float = 1.0) -> np.ndarr
     return np.r_[np.full(end, measured), forecast[end:]]
 
 
-def schedule_points(topo: Topology, reference: float, loads: Sequence[float], soc: float) -> list[SteadyState]:
-    """Linearisation points over ``loads`` [W]: the bus held at ``reference`` by the throttle where
-    the generator can hold it, else the steady state at full throttle (the battery sharing the load)."""
-    points = []
+def schedule_points(topo: Topology, reference: float, loads: Sequence[float], soc: float,
+                    actuator: Actuator = THROTTLE) -> list[SteadyState]:
+    """Linearisation points over ``loads`` [W]: the bus held at ``reference`` by the actuator where
+    it can hold it (the generator, the converters), else the steady state at the actuator's upper limit
+    (full throttle, the highest reference: the battery sharing the load)."""
+    a, points = actuator, []
     for load in loads:
         try:
-            point = loops.held_point(topo, reference, {"load_power": load}, soc)
+            point = a.held(topo, reference, {"load_power": load}, soc)
         except RuntimeError:
             point = None
-        if point is None or not 0.0 <= point.inputs["throttle_cmd"] <= 1.0:
-            point = topo.steady_state({"throttle_cmd": 1.0}, {"load_power": load}, soc=soc)
+        if point is None or not a.lower <= point.inputs[a.input] <= a.upper:
+            point = topo.steady_state({a.input: a.upper}, {"load_power": load}, soc=soc)
         points.append(point)
     return points
