@@ -96,6 +96,9 @@ def test_the_study_flies_all_five_controllers_on_a_tiny_table():
     assert m["flown_dash_rules_final_soc"] < 0.8  # the follower hands the battery its share from the start
     assert m["model_fit_error_bus_voltage"] < 0.5 and m["model_build_s"] > 0 and m["dp_grid_error_g"] >= 0
     assert "| mpc_qp |" in result.notes[0] and "| dp |" in result.notes[0]
+    # the fast layer runs by default (about 1 s): its metrics, figure and note beside the mission's
+    assert m["fast_semi_mpc_worst_dip_v"] < m["fast_semi_pi_worst_dip_v"] and "fast_semi_bus" in result.figures
+    assert "| mpc_nopreview |" in result.notes[1]
     with pytest.raises(ValueError, match="inside the bus band"):
         kind.Options(reference_v=30.0)
 

@@ -150,3 +150,26 @@ def run_figures(run: SimResult, law: str, opt: SemiFastOptions, period: float, e
     before = [f.bus_voltage[(f.index >= t - opt.horizon * period) & (f.index < t)].max() for t in edges[::2]]
     out["pre_rise_v"] = float(max(before) - opt.reference_v)
     return {**out, **mpc_calls(run.diagnostics[law])} if "fallback" in run.diagnostics[law] else out
+
+
+def note(metrics: Mapping[str, float], options: Mapping[str, Any] | SemiFastOptions) -> str:
+    """The fast layer's figures as a study note: one row per controller run, the droop bound beside."""
+    opt = options if isinstance(options, SemiFastOptions) else SemiFastOptions(**options)
+    peaks = ", ".join(f"{p:g}" for p in opt.peaks_w)
+    lines = [f"Fast layer on the bus side ({CONVERTERS} converters, battery diode onset {opt.battery_onset_v:g} V): "
+             f"load power {opt.base_w:g} W with pulses to {peaks} W of {1e3 * opt.pulse_s:g} ms, the MPC over "
+             f"{opt.horizon} samples of preview on the converters' shared reference against the load-sharing PI. "
+             f"The converters' droop over the largest step, {metrics['fast_semi_droop_v']:.3f} V, is about the sag "
+             "at the edge before their EMF moves (by its lag, eq. 4.8) and bounds the dip without preview; with "
+             "preview the MPC raises the bus before the edge (pre-rise) and splits it.", "",
+             "| controller | worst dip V | pre-rise V | overshoot V | recovery ms | settling ms | effort V | "
+             "step median ms | step p99 ms |", "|---|---|---|---|---|---|---|---|---|"]
+    for c in ("pi", "mpc", "mpc_exact", "mpc_nopreview"):
+        m = {k.removeprefix(f"fast_semi_{c}_"): v for k, v in metrics.items() if k.startswith(f"fast_semi_{c}_")}
+        if "event" in m:
+            lines.append(f"| {c} | {m['event']} |")
+        elif m:
+            lines.append(f"| {c} | {m['worst_dip_v']:.3f} | {m['pre_rise_v']:.3f} | {m['overshoot_v']:.3f} | "
+                         f"{1e3 * m['recovery_s']:.2f} | {1e3 * m['settling_s']:.2f} | {m['effort']:.2f} | "
+                         f"{m['step_median_ms']:.3f} | {m['step_p99_ms']:.3f} |")
+    return "\n".join(lines)

@@ -1,11 +1,16 @@
-"""Bus-regulation MPC: the millisecond layer on the engine throttle of the passive topology.
+"""Bus-regulation MPC: the millisecond layer, on the engine throttle of the passive topology or on the
+converters' shared voltage reference of the semi-active unit (an :class:`Actuator`: :data:`THROTTLE`,
+:func:`sharing_actuator`; the input, its range, the inputs it writes and how a schedule point holds the bus).
 
-The prediction model is the full passive plant linearised by
+On the passive unit the prediction model is the full passive plant linearised by
 :func:`hybriddesign.powertrain.linear.linearise` and discretised with a zero-order hold at
 the controller's period, at a schedule of points over the load range
 (:func:`schedule_points`: the bus held at its reference by the throttle,
 :func:`hybriddesign.control.loops.held_point`, or full throttle where the generator
-cannot hold it); each sample starts on the point nearest the measured load, because one
+cannot hold it). On the semi-active unit it is the bus side (``topologies.semi_active_bus`` with
+``rigs.shared_reference`` and the rig's sensor), the bus held by the shared reference
+(:func:`hybriddesign.control.loops.sharing_held_point`) or the reference at its top where the converters
+reach their current limit. Each sample starts on the point nearest the measured load, because one
 linearisation drifts by volts within the horizon away from its load. Condensed over
 ``N`` steps, the bus voltage is
 
@@ -23,16 +28,18 @@ diode in fact blocks.
 
 ``x_0`` and ``w`` are either the exact plant states and the one-step prediction error of the
 last sample (an upper bound), or, given a :class:`Measurement`, estimated by a steady-state
-Kalman filter per point (:class:`KalmanFilter`) from what the PID sees, the bus voltage behind
-its sensor lag, plus engine speed and SoC. The QP
+Kalman filter per point (:class:`KalmanFilter`) from what the fallback law sees, the bus voltage behind
+its sensor lag (the PID's own, the rig's ``bus_voltage_measured``), plus engine speed and SoC (SoC only on
+the semi-active unit). The QP
 
     min  sum_k q_v (y_k - r)^2 + q_u (u_k - u_k-1)^2 + rho (s_k + s_k^2)
-    s.t. 0 <= u_k <= 1,   v_min - s_k <= y_k <= v_max + s_k,   s_k >= 0
+    s.t. u_lo <= u_k <= u_hi,   v_min - s_k <= y_k <= v_max + s_k,   s_k >= 0
 
 has fixed ``P`` and ``A`` on one point's model, so OSQP factorises once per point and each call
 updates ``q, l, u`` in place and warm-starts; a switched QP updates ``P`` and ``A`` in the one
-solver kept for it (the same pattern), which refactorises. A failed solve applies the throttle
-of the damping-optimum PID (sec. 5.3, :func:`hybriddesign.control.loops.bus_controller`), which
+solver kept for it (the same pattern), which refactorises. A failed solve applies the output
+of the unit's damping-optimum law, the throttle PID (sec. 5.3, :func:`hybriddesign.control.loops.bus_controller`)
+or the load-sharing PI (eq. 5.17-5.21, :func:`hybriddesign.control.loops.load_sharing_controller`), which
 runs beside the MPC on every call on the same measurements (its filter and integrator current,
 though its integrator integrates the MPC's error, not its own); the call's diagnostics carry
 the status.

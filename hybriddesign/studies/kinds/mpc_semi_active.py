@@ -20,6 +20,12 @@ as the passive unit's energy managers are. Controllers:
   reference solved for each battery share, load and SoC), writing the sharing PI's reference
   that holds the planned share, offset-free from the measured battery current.
 
+With ``fast_layer`` (options of :class:`hybriddesign.studies.bus_layer_semi.SemiFastOptions`; null skips it)
+the kind also runs the fast (bus-regulation) layer's comparison on the bus side (:mod:`..bus_layer_semi`):
+the bus MPC on the converters' shared reference with load preview against the load-sharing PI on pulsed
+load steps, metrics ``fast_semi_{mpc,mpc_exact,mpc_nopreview,pi}_*`` and ``fast_semi_droop_v``, figure
+``fast_semi_bus`` (about 1 s).
+
 The run starts at the steady state of the mission's median load (its hover) with the bus at
 ``start_bus_v`` and the battery idle (the take-off's first samples have no steady state so: with the rectifier
 side at 48 V the engine reaches full throttle near 1.6 kW), and jumps to the take-off's load at its first step.
@@ -44,6 +50,7 @@ from hybriddesign.mission import segments as sg
 from hybriddesign.models import battery as bat
 from hybriddesign.powertrain import rigs, topologies
 from hybriddesign.sim import harness
+from hybriddesign.studies import bus_layer_semi
 from hybriddesign.studies.kinds import flown, mpc
 from hybriddesign.studies.registry import RunContext, Study, StudyResult, register
 
@@ -96,6 +103,15 @@ class Options(pydantic.BaseModel):
     soc_points: int = pydantic.Field(4, ge=4, le=20)
     dp_soc_points: int = pydantic.Field(61, ge=5, le=1001)
     jit: bool = pydantic.Field(True, description="compile the MPC's model sensitivities (C compiler)")
+    fast_layer: dict | None = pydantic.Field(
+        {}, description="options of the fast bus layer's comparison (studies.bus_layer_semi); null skips it")
+
+    @pydantic.field_validator("fast_layer")
+    @classmethod
+    def _fast_layer(cls, value: dict | None) -> dict | None:
+        if value is not None:
+            bus_layer_semi.SemiFastOptions(**value)  # names a bad option before the mission is flown
+        return value
 
     @pydantic.model_validator(mode="after")
     def _check(self) -> "Options":
@@ -182,11 +198,17 @@ def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
     table = pd.DataFrame(rows)
     metrics = {f"{r['mission']}_{r['controller']}_{k}": float(r[k]) for r in table.to_dict("records") for k in KEYS}
     metrics.update(built)
-    figure = mpc.time_series(f"Mission {mission.name} on the semi-active unit", runs,
-                             (("bus_voltage", "bus voltage [V]"), ("input_voltage", "rectifier-side voltage [V]")),
-                             every=100)
-    return StudyResult(metrics=metrics, tables={"comparison": table}, figures={"time_series": figure},
-                       notes=[_note(table, hardware, opt, built)])
+    figures = {"time_series": mpc.time_series(
+        f"Mission {mission.name} on the semi-active unit", runs,
+        (("bus_voltage", "bus voltage [V]"), ("input_voltage", "rectifier-side voltage [V]")), every=100)}
+    notes = [_note(table, hardware, opt, built)]
+    if opt.fast_layer is not None:
+        with ctx.stage("fast bus layer"):
+            fast, fast_figures = bus_layer_semi.semi_fast_comparison(opt.fast_layer, hardware)
+        metrics.update(fast)
+        figures.update(dict(fast_figures))
+        notes.append(bus_layer_semi.note(fast, opt.fast_layer))
+    return StudyResult(metrics=metrics, tables={"comparison": table}, figures=figures, notes=notes)
 
 
 def _note(table: pd.DataFrame, hardware, opt: Options, built: dict) -> str:
