@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
@@ -42,7 +42,7 @@ import pydantic
 
 from hybriddesign import presets
 from hybriddesign.control import loops
-from hybriddesign.control.laws import HostLaw
+from hybriddesign.control.laws import HostLaw, TracedLaw
 from hybriddesign.control.mpc.bus import THROTTLE, Actuator, BusMPC, BusWeights, HostPID, schedule_points
 from hybriddesign.control.mpc.bus_estimator import Measurement
 from hybriddesign.powertrain import plant as plant_mod
@@ -58,10 +58,22 @@ DROP_WINDOW_S = 0.5  # after the drop in drop_bounds: the overshoot peaks within
 POLARISATION = "v1"  # the passive plant's battery polarisation state (eq. 3.87-3.88)
 
 
-class FastLayerOptions(pydantic.BaseModel):
-    """Options of :func:`fast_layer_comparison` (hardware: the passive kind's, :data:`passive.HARDWARE`)."""
+class RunOptions(pydantic.BaseModel):
+    """The options both fast-layer comparisons share (this one's and :mod:`.bus_layer_semi`'s): which MPC runs
+    beside the measured one with preview, the forecast's timing error, the band of the figures."""
 
     model_config = pydantic.ConfigDict(extra="forbid")
+
+    band_figure_v: float = pydantic.Field(0.1, gt=0, description="band of the recovery and settling figures")
+    forecast_error_s: float = pydantic.Field(0.0, ge=-1, le=1, description=(
+        "timing error of the MPC's forecast: it expects each edge this much later (negative: earlier)"))
+    no_preview: bool = pydantic.Field(True, description="also run the MPC without the forecast (*_mpc_nopreview_*)")
+    exact_state: bool = pydantic.Field(True, description=(
+        "also run the MPC on the exact plant states (*_mpc_exact_*, an upper bound)"))
+
+
+class FastLayerOptions(RunOptions):
+    """Options of :func:`fast_layer_comparison` (hardware: the passive kind's, :data:`passive.HARDWARE`)."""
 
     reference_v: float = pydantic.Field(48.0, gt=40, lt=55, description="bus voltage reference")
     soc: float = pydantic.Field(0.6, ge=0.1, le=1, description="battery state of charge")
@@ -82,12 +94,6 @@ class FastLayerOptions(pydantic.BaseModel):
         "load of the PID's design point (designed at 1500 W it limit-cycles at the 600 W base, where the "
         "throttle-to-voltage gain is about 3 times larger)"))
     sensor_lag_s: float = pydantic.Field(0.005, ge=0, le=0.1, description="PID voltage sensor lag (fig. 5.4)")
-    band_figure_v: float = pydantic.Field(0.1, gt=0, description="band of the recovery and settling figures")
-    forecast_error_s: float = pydantic.Field(0.0, ge=-1, le=1, description=(
-        "timing error of the MPC's forecast: it expects each edge this much later (negative: earlier)"))
-    no_preview: bool = pydantic.Field(True, description="also run the MPC without the forecast (fast_mpc_nopreview_*)")
-    exact_state: bool = pydantic.Field(True, description=(
-        "also run the MPC on the exact plant states (fast_mpc_exact_*, an upper bound)"))
     drop_bounds: bool = pydantic.Field(True, description=(
         "measure what bounds the overshoot after the largest drop (fast_drop_*: throttle cut ahead, hardware varied)"))
     cut_leads_s: tuple[float, ...] = pydantic.Field((0.0, 0.05, 0.1), description=(
@@ -189,12 +195,7 @@ def fast_layer_comparison(options: Any) -> tuple[dict[str, float], list]:
     sensor = Measurement(opt.sensor_lag_s)
     mpc = lambda forecast, measurement: BusMPC(topo.plant, points, opt.period_s, opt.horizon, weights,  # noqa: E731
                                                pid(), forecast=forecast, measurement=measurement).host_law()
-    preview = lambda t: load(np.asarray(t) - opt.forecast_error_s)  # noqa: E731
-    laws = {"pid": HostPID(pid()).host_law(), "mpc": mpc(preview, sensor)}
-    if opt.exact_state:
-        laws["mpc_exact"] = mpc(preview, None)
-    if opt.no_preview:
-        laws["mpc_nopreview"] = mpc(None, sensor)
+    laws = comparison_laws("pid", pid(), mpc, load, sensor, opt)
     out, runs = {}, {}
     for name, law in laws.items():
         run = simulate(topo.plant, start.states, [law], {"load_power": load}, t_end, step=opt.step_s,
@@ -214,6 +215,20 @@ def fast_layer_comparison(options: Any) -> tuple[dict[str, float], list]:
         out.update(bounds)
         figures.append(("fast_layer_drop", drop_figure(drops, opt)))
     return out, figures
+
+
+def comparison_laws(name: str, baseline: TracedLaw, mpc: Callable[[Any, Measurement | None], HostLaw],
+                    load: Signal, sensor: Measurement, opt: RunOptions) -> dict[str, HostLaw]:
+    """The laws a fast-layer comparison runs, by name: the unit's ``baseline`` law in the host loop, the MPC
+    (``mpc(forecast, measurement)`` builds one) measured with the preview of ``load`` (late by the options'
+    ``forecast_error_s``), and as the options ask on the exact states and without the forecast."""
+    preview = lambda t: load(np.asarray(t) - opt.forecast_error_s)  # noqa: E731
+    laws = {name: HostPID(baseline).host_law(), "mpc": mpc(preview, sensor)}
+    if opt.exact_state:
+        laws["mpc_exact"] = mpc(preview, None)
+    if opt.no_preview:
+        laws["mpc_nopreview"] = mpc(None, sensor)
+    return laws
 
 
 def drop_variants(hardware: dict, leads: tuple[float, ...]) -> dict[str, tuple[dict, float]]:

@@ -6,9 +6,10 @@ converters as closed-loop lags (eq. 4.8) behind ``R_o`` and their diodes with th
 battery behind its diode, the bus capacitor, the load), with the rig's bus-voltage sensor
 (``rigs.with_sensor_lags``), backward Euler at ``steps_per_sample`` steps a sample. Not the full
 semi-active plant: a converter's output follows its reference by its own lag whatever its input voltage
-(:func:`hybriddesign.models.dcdc.closed_loop_rhs`), so the engine side reaches the 24 V bus only by leaving the
-converters' input range, which the rectifier-side loop prevents over the hundreds of milliseconds it
-acts on; the milliseconds are the converters', the bus capacitor's and the battery diode's.
+(:func:`hybriddesign.models.dcdc.closed_loop_rhs`), so the engine side reaches the 24 V bus only if the
+rectifier-side voltage leaves the converters' input range, a matter of the rectifier-side loop on the
+engine's slower time scale (its servo lag and inertia); the milliseconds are the converters', the bus
+capacitor's and the battery diode's.
 
 Both controllers sample at ``period_s`` (default the rig's; the PI designed for it by eq. 5.17-5.21,
 ratios 0.5 as :mod:`.kinds.mpc_semi_active` builds it) through the same pulsed sequence as the passive
@@ -19,10 +20,12 @@ current limit, 4 x 25 A at 24 V = 2.4 kW). The MPC (:class:`hybriddesign.control
 load power, estimates the rest (``fast_semi_mpc_*``); on the exact states ``fast_semi_mpc_exact_*``;
 without the forecast ``fast_semi_mpc_nopreview_*``; the PI ``fast_semi_pi_*``. Figures per controller as
 :func:`.bus_layer.edge_figures` (the effort the reference travel in V), :func:`.bus_layer.timing` and for an
-MPC :func:`.bus_layer.mpc_calls`, plus what bounds the dip: ``battery_peak_a`` (the battery's highest current:
-it carries only once the bus falls below its diode's onset, ``battery_onset_v``), ``converter_peak_a`` (the
-highest converter current, against the limit) and ``reference_peak_v`` (the highest reference, against the
-rig's ``reference_max``).
+MPC :func:`.bus_layer.mpc_calls`; ``pre_rise_v``, the highest bus voltage over the preview span before a load
+rise minus the reference (what the preview pays for its smaller dip); and what could bound the dip:
+``battery_peak_a`` (the battery's highest current: it carries only once the bus falls below its diode's
+onset, ``battery_onset_v``), ``converter_peak_a`` (the highest converter current, against the limit),
+``reference_peak_v`` (the highest reference, against the rig's ``reference_max``) and ``fast_semi_droop_v``
+(:func:`droop`, the converters' droop over the largest step).
 """
 
 from __future__ import annotations
@@ -33,22 +36,20 @@ import numpy as np
 import pydantic
 
 from hybriddesign.control import loops
-from hybriddesign.control.mpc.bus import BusMPC, BusWeights, HostPID, schedule_points, sharing_actuator
+from hybriddesign.control.mpc.bus import BusMPC, BusWeights, schedule_points, sharing_actuator
 from hybriddesign.control.mpc.bus_estimator import Measurement
 from hybriddesign.powertrain import rigs, topologies
 from hybriddesign.sim.simulate import SimResult, simulate
-from hybriddesign.studies.bus_layer import (bus_figure, edge_figures, held_level, mpc_calls, pulses, step_time_figure,
-                                            timing)
+from hybriddesign.studies.bus_layer import (RunOptions, bus_figure, comparison_laws, edge_figures, held_level,
+                                            mpc_calls, pulses, step_time_figure, timing)
 
 CONVERTERS = 4
 SENSED = ("bus_voltage_measured", "soc")  # what the load-sharing PI's rig measures, and the battery management
 
 
-class SemiFastOptions(pydantic.BaseModel):
+class SemiFastOptions(RunOptions):
     """Options of :func:`semi_fast_comparison` (hardware: the ``mpc_semi_active`` kind's converter, battery,
-    24 V bus and load-sharing rig)."""
-
-    model_config = pydantic.ConfigDict(extra="forbid")
+    24 V bus and load-sharing rig) beside the shared :class:`.bus_layer.RunOptions`."""
 
     reference_v: float = pydantic.Field(24.0, gt=20, lt=26, description="bus voltage reference (thesis: 24 V)")
     battery_onset_v: float = pydantic.Field(
@@ -70,11 +71,6 @@ class SemiFastOptions(pydantic.BaseModel):
     schedule_w: tuple[float, ...] = pydantic.Field(tuple(np.arange(300.0, 2400.0, 300.0)), min_length=1,
                                                    description="loads of the MPC's linearisation points")
     band_figure_v: float = pydantic.Field(0.05, gt=0, description="band of the recovery and settling figures")
-    forecast_error_s: float = pydantic.Field(0.0, ge=-0.1, le=0.1, description=(
-        "timing error of the MPC's forecast: it expects each edge this much later (negative: earlier)"))
-    no_preview: bool = pydantic.Field(True, description="also run the MPC without the forecast (fast_semi_mpc_nopreview_*)")
-    exact_state: bool = pydantic.Field(True, description=(
-        "also run the MPC on the exact plant states (fast_semi_mpc_exact_*, an upper bound)"))
 
 
 def semi_fast_comparison(options: Mapping[str, Any] | SemiFastOptions, hardware: Mapping[str, Any],
@@ -101,12 +97,7 @@ def semi_fast_comparison(options: Mapping[str, Any] | SemiFastOptions, hardware:
     mpc = lambda forecast, measurement: BusMPC(  # noqa: E731
         model, points, rig.sample_time, opt.horizon, weights, pi(), forecast=forecast, settings=settings,
         measurement=measurement, actuator=actuator).host_law()
-    preview = lambda t: load(np.asarray(t) - opt.forecast_error_s)  # noqa: E731
-    laws = {"pi": HostPID(pi()).host_law(), "mpc": mpc(preview, sensor)}
-    if opt.exact_state:
-        laws["mpc_exact"] = mpc(preview, None)
-    if opt.no_preview:
-        laws["mpc_nopreview"] = mpc(None, sensor)
+    laws = comparison_laws("pi", pi(), mpc, load, sensor, opt)
     u0 = dict.fromkeys(actuator.writes, start.inputs["converter_ref"])
     out, runs = {}, {}
     for name, law in laws.items():
@@ -134,8 +125,9 @@ def droop(converter, bus, opt: SemiFastOptions, n: int) -> float:
     current = lambda p: p / opt.reference_v / n  # noqa: E731
     if not current(max(opt.peaks_w)) < converter.current_limit:
         return float("nan")
-    held = [rigs.converter_reference(converter, bus, opt.reference_v, current(p)) for p in (opt.base_w, max(opt.peaks_w))]
-    return float(held[1] - held[0])
+    low, high = (rigs.converter_reference(converter, bus, opt.reference_v, current(p))
+                 for p in (opt.base_w, max(opt.peaks_w)))
+    return float(high - low)
 
 
 def run_figures(run: SimResult, law: str, opt: SemiFastOptions, period: float, edges: list[float],
