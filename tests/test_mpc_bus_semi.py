@@ -73,6 +73,9 @@ def test_bad_semi_active_input_is_named(unit):
         Actuator("converter_ref", 26.0, 22.0, loops.sharing_held_point)
     with pytest.raises(ValueError, match="outputs = \\('bus_voltage',\\)"):
         Measurement(None, ("bus_voltage",))
+    plant, _, points, pi, _ = unit
+    with pytest.raises(ValueError, match="actuator input 'throttle_cmd' is not an input of semi_active_bus_4"):
+        BusMPC(plant, points, 1e-3, 10, BusWeights(REF, 23.5, 24.5), pi())  # the default actuator: the throttle
     conv, bus, rig = HARDWARE["converter"], HARDWARE["bus_dc"], HARDWARE["rig"]
     topo = rigs.shared_reference(topologies.semi_active_bus(conv, HARDWARE["battery"], bus, N, rig.input_voltage))
     with pytest.raises(RuntimeError, match="current limit 25 A"):

@@ -120,7 +120,7 @@ def sharing_actuator(converter: ConverterParams, bus: BusParams, rig: LoadSharin
 
 
 class HostPID:
-    """A traced law (the bus PID) evaluated on floats in the host loop: a host-law update."""
+    """A traced law (the bus PID, the load-sharing PI) evaluated on floats in the host loop: a host-law update."""
 
     def __init__(self, law: TracedLaw) -> None:
         self.law, self.state = law, None
@@ -291,6 +291,9 @@ class BusMPC:
             raise ValueError(f"horizon = {horizon!r}, expected an integer >= 1")
         if not points:
             raise ValueError("bus MPC: points is empty, expected at least one linearisation point")
+        if actuator.input not in plant.inputs:
+            raise ValueError(f"bus MPC: actuator input {actuator.input!r} is not an input of {plant.name} "
+                             f"(inputs {list(plant.inputs)})")
         self.plant, self.period, self.horizon, self.weights = plant, float(period), horizon, weights
         self.forecast, self.pid = forecast, HostPID(fallback)
         self.settings = {"verbose": False, "eps_abs": 1e-4, "eps_rel": 1e-4, "max_iter": 4000,
