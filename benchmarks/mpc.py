@@ -33,6 +33,7 @@ import osqp
 from benchmarks.machine import describe, table
 from hybriddesign import presets
 from hybriddesign.control import loops
+from hybriddesign.control.mpc import units
 from hybriddesign.control.mpc.ltv import LinearMPC
 from hybriddesign.control.mpc.model import Grid, QuasiStaticModel
 from hybriddesign.control.mpc.nmpc import NonlinearMPC
@@ -58,14 +59,15 @@ def model(opt: kind.Options) -> QuasiStaticModel:
     """The study's quasi-static model (its grid, step and compilation from ``opt``)."""
     grid = Grid(np.linspace(0.0, 0.9, opt.share_points), np.linspace(300.0, 2700.0, opt.load_points),
                 np.linspace(0.1, 1.0, opt.soc_points))
-    return QuasiStaticModel.build(kind._topology(hardware()), hardware(), grid, opt.sample_s, opt.jit)
+    hw = hardware()
+    return QuasiStaticModel.build(units.passive(kind._topology(hw), hw), hw, grid, opt.sample_s, opt.jit)
 
 
 def shipped(name: str, m: QuasiStaticModel, opt: kind.Options, mission: harness.Mission):
     """The controller ``name`` exactly as the ``mpc_vs_pid`` study builds it (co-state end, tracking gain)."""
     hw = hardware()
     start = loops.held_point(kind._topology(hw), opt.pid_reference_v, {"load_power": mission.held_load}, opt.soc0)
-    laws, _ = kind._laws(name, hw, m, kind._objective(hw, opt), opt, mission, start)
+    laws, _ = kind._laws(name, hw, m, kind.objective_of(hw, opt), opt, mission, start)
     return laws[-1].update
 
 
@@ -118,7 +120,7 @@ def ms(values: np.ndarray) -> dict[str, float]:
 
 def step_times(opt: kind.Options, steps: int) -> list[dict]:
     m, mission, horizon = model(opt), harness.load_mission("pulsed"), opt.horizon
-    ipopt = NonlinearMPC(m, kind._objective(hardware(), opt), horizon, mission.forecast(), method="ipopt",
+    ipopt = NonlinearMPC(m, kind.objective_of(hardware(), opt), horizon, mission.forecast(), method="ipopt",
                          end=mission.duration if opt.costate else None)
     rows = []
     qp_peer = osqp_scaling_peer(shipped("mpc_qp", m, opt, mission))
