@@ -1,5 +1,5 @@
 """The semi-active unit's fast (bus-regulation) layer: the MPC on the converters' shared reference with load
-preview against the damping-optimum load-sharing PI (issue 12; the passive unit's is :mod:`.bus_layer`).
+preview against the damping-optimum load-sharing PI (the passive unit's is :mod:`.bus_layer`).
 
 The plant is the bus side, :func:`hybriddesign.powertrain.topologies.semi_active_bus` (fig. 5.10: four
 converters as closed-loop lags (eq. 4.8) behind ``R_o`` and their diodes with their current limit, the 6S
