@@ -224,14 +224,14 @@ def _note(table: pd.DataFrame, hardware, opt: Options, built: dict) -> str:
         lines += ["", f"MPC (horizon {opt.horizon} steps of {opt.sample_s:g} s) and DP plan the battery share on the "
                       f"unit's quasi-static table ({opt.share_points} x {opt.load_points} x {opt.soc_points} steady "
                       f"states, built in {built['model_build_s']:.1f} s; largest fit errors (SI): {errors}; DP grid "
-                      f"error {built['dp_grid_error_g']:.3f} g) and "
+                      f"error {built['dp_grid_error_g']:.2g} g) and "
                       "write the sharing PI's reference that holds it, offset-free from the measured battery current "
                       f"(gain {opt.tracking_gain:g})."]
     lines += ["", "| controller | fuel g | final SoC | equiv. fuel g | bus RMS err V | violation s | first violation | "
                   "event | step median ms | step p99 ms | simulated s | run s | x real time |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table.to_dict("records"):
-        lines.append(f"| {r['controller']} | {r['fuel_g']:.1f} | {r['final_soc']:.3f} | {r['equiv_fuel_g']:.1f} | "
+        lines.append(f"| {r['controller']} | {r['fuel_g']:.1f} | {r['final_soc']:.3f} | {r['equiv_fuel_g']:.3f} | "
                      f"{r['bus_rms_error_v']:.2f} | {r['violation_s']:.1f} | {r['first_violation'] or '-'} | "
                      f"{r['event'] or '-'} | {r['step_median_ms']:.3f} | {r['step_p99_ms']:.3f} | "
                      f"{r['simulated_s']:.0f} | {r['run_s']:.1f} | {r['realtime_x']:.0f} |")
