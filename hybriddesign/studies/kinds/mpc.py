@@ -52,6 +52,7 @@ HARDWARE = {"engine": "engine/zenoah-g320rc", "generator": "generator/maytech-mt
             "propulsor": "propulsor/tmotor-mn4014-400-p17x5.8"}
 CONTROLLERS = ("pid", "rules", "mpc_nl", "mpc_qp", "dp")
 Name = Literal[CONTROLLERS]
+FORECASTING = ("mpc_nl", "mpc_qp", "dp")  # the controllers that plan on the load forecast
 MAIN = "pulsed"
 VARIANTS = {"battery_r_plus20": ("battery", "resistance_points", 1.2),
             "battery_r_minus20": ("battery", "resistance_points", 0.8),
@@ -252,17 +253,27 @@ def _pairs(missions, opt):
 def _robustness(hardware, opt, model, objective, missions, topo) -> list[dict]:
     """The main mission (or the first) with the plant off the controllers' model, and a forecast error."""
     m = MAIN if MAIN in missions else next(iter(missions))
-    plants = {case: _topology(common.scaled(hardware, role, field, factor))
-              for case, (role, field, factor) in VARIANTS.items()} if opt.robustness else {}
-    rows = []
-    for name in opt.robustness:
-        for case, off in plants.items():
-            _, figures = _run(name, hardware, opt, model, objective, missions[m], off)
-            rows.append({"mission": m, "controller": name, "case": case, **figures})
-        if name != "pid":
-            _, figures = _run(name, hardware, opt, model, objective, missions[m], topo, error=opt.forecast_error)
-            rows.append({"mission": m, "controller": name, "case": f"forecast_{opt.forecast_error:+.0%}", **figures})
-    return rows
+    plants = off_model(hardware, _topology) if opt.robustness else {}
+    return [{"mission": m, "controller": name, "case": case,
+             **_run(name, hardware, opt, model, objective, missions[m], plant, error)[1]}
+            for name, case, plant, error in robustness_runs(opt.robustness, plants, topo, opt.forecast_error)]
+
+
+def off_model(hardware, topology) -> dict:
+    """``topology(hardware)`` with each of :data:`VARIANTS`' parameters scaled: the plants off the controllers'
+    model (either kind's), by case."""
+    return {case: topology(common.scaled(hardware, role, field, factor))
+            for case, (role, field, factor) in VARIANTS.items()}
+
+
+def robustness_runs(names, plants: dict, nominal, forecast_error: float):
+    """(controller, case, plant, forecast error) of each robustness run of the controllers ``names``: every plant
+    of ``plants`` (:func:`off_model`), then, for a controller that plans on the load forecast (:data:`FORECASTING`),
+    the ``nominal`` plant with the forecast's load off by ``forecast_error``."""
+    for name in names:
+        yield from ((name, case, plant, 0.0) for case, plant in plants.items())
+        if name in FORECASTING:
+            yield name, f"forecast_{forecast_error:+.0%}", nominal, forecast_error
 
 
 KEYS = ("fuel_g", "final_soc", "equiv_fuel_g", "bus_rms_error_v", "worst_dip_v", "violation_s", "step_median_ms",
