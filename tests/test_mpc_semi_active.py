@@ -116,3 +116,27 @@ def test_the_take_off_step_newton_misses_from_its_extrapolated_start_is_solved_a
     assert run.completed and run.settings["retried_steps"] == 1 and run.settings["residual_max"] < 1e-6
     after = run.frame.loc[0.004]  # the four converters' 25 A each fall short of the 2.4 kW: the battery's diode conducts
     assert 22.0 < after["bus_voltage"] < 23.3 and after["battery_current"] > 10.0
+
+
+def test_the_robustness_runs_fly_the_plant_off_the_model_and_the_mpc_stays_feasible():
+    from hybriddesign.studies.kinds import mpc
+    from hybriddesign.studies.registry import RunContext, Study
+
+    # the inspection, not the dash: the engine 10 % weaker holds no start at the dash's 1.44 kW median (throttle 1.18)
+    opt = kind.Options(flown="inspection", flown_duration_s=1.0, duration_s=3.0, reference_v=23.0,
+                       controllers=["pid", "mpc_qp"], robustness=["pid", "mpc_qp"], horizon=5, share_points=4,
+                       load_points=4, soc_points=4, dp_soc_points=11, jit=False, fast_layer=None)
+    result = kind.mpc_semi_active(Study("t", "mpc_semi_active", opt, HARDWARE), RunContext())
+    m, table = result.metrics, result.tables["comparison"]
+    cases = {c: set(table.loc[table["controller"] == c, "case"]) for c in opt.controllers}
+    assert cases == {"pid": {"nominal", *mpc.VARIANTS}, "mpc_qp": {"nominal", *mpc.VARIANTS, "forecast_+10%"}}
+    for c in opt.controllers:
+        for case in cases[c] - {"nominal"}:
+            key = f"flown_inspection_robust_{case}_{c}"
+            assert m[f"{key}_completed"] == 1.0 and m[f"{key}_fallbacks"] == 0 and m[f"{key}_violation_s"] == 0, \
+                table.to_dict("records")
+            assert all(np.isfinite(m[f"{key}_{k}"]) for k in kind.KEYS), (case, c)
+            # the plant (or the forecast) is changed, not only the row renamed
+            assert m[f"{key}_equiv_fuel_g"] != m[f"flown_inspection_{c}_equiv_fuel_g"], (case, c)
+            assert f"| {case} | {c} |" in result.notes[0]
+    assert "flown_inspection_robust_forecast_+10%_pid_fuel_g" not in m  # the pid reads no forecast

@@ -20,6 +20,12 @@ as the passive unit's energy managers are. Controllers:
   reference solved for each battery share, load and SoC), writing the sharing PI's reference
   that holds the planned share, offset-free from the measured battery current.
 
+With ``robustness`` (controllers; none by default, each adds four 20-min runs or three for one that reads no
+forecast) those controllers fly the mission again with the plant off their model, the passive kind's cases
+(:data:`.mpc.VARIANTS`: battery resistance +-20 %, engine torque map -10 %; the table and the loops' designs stay
+nominal) and, for an energy manager, the load forecast off by ``forecast_error``: rows ``case`` != "nominal",
+keys ``<mission>_robust_<case>_<c>_<key>``, and in the note each run's equivalent fuel less the pid's.
+
 With ``fast_layer`` (options of :class:`hybriddesign.studies.bus_layer_semi.SemiFastOptions`; null skips it)
 the kind also runs the fast (bus-regulation) layer's comparison on the bus side (:mod:`..bus_layer_semi`):
 the bus MPC on the converters' shared reference with load preview against the load-sharing PI on pulsed
@@ -49,6 +55,7 @@ from hybriddesign.control.rules import PowerFollower, Schedule
 from hybriddesign.mission import segments as sg
 from hybriddesign.models import battery as bat
 from hybriddesign.powertrain import rigs, topologies
+from hybriddesign.powertrain.plant import Plant
 from hybriddesign.sim import harness
 from hybriddesign.studies import bus_layer_semi
 from hybriddesign.studies.kinds import flown, mpc
@@ -63,7 +70,7 @@ CONTROLLERS = ("pid", "rules", "mpc_qp", "mpc_nl", "dp")
 MANAGERS = ("mpc_qp", "mpc_nl", "dp")  # the energy managers on the quasi-static model
 CONVERTERS = 4
 KEYS = ("fuel_g", "final_soc", "equiv_fuel_g", "bus_rms_error_v", "violation_s", "completed", "realtime_x",
-        "step_median_ms", "step_p99_ms")
+        "step_median_ms", "step_p99_ms", "fallbacks")
 
 
 class Options(pydantic.BaseModel):
@@ -76,6 +83,10 @@ class Options(pydantic.BaseModel):
     conversion_efficiency: float = pydantic.Field(0.75, gt=0, le=1, description="shaft to bus, for the flight's fuel")
     duration_s: float | None = pydantic.Field(None, gt=1, description="cut the mission to this length (tests)")
     controllers: list[Literal[CONTROLLERS]] = pydantic.Field(list(CONTROLLERS), min_length=1)
+    robustness: list[Literal[CONTROLLERS]] = pydantic.Field(
+        [], description="controllers re-run with the plant off their model (mpc.VARIANTS) and the load forecast off")
+    forecast_error: float = pydantic.Field(
+        0.1, ge=-0.5, le=0.5, description="relative load forecast error of a robustness run")
     reference_v: float = pydantic.Field(24.0, gt=0, description="bus reference of the sharing PI (thesis: 24 V)")
     input_reference_v: float = pydantic.Field(48.0, gt=0, description="rectifier-side reference of the throttle PID")
     start_bus_v: float = pydantic.Field(
@@ -123,8 +134,10 @@ class Options(pydantic.BaseModel):
         return self
 
 
-def _laws(name: str, hardware, opt: Options, start, ref0: float, model, objective, mission: harness.Mission):
-    """The controller ``name`` as laws and the host law whose step time is reported."""
+def _laws(name: str, hardware, opt: Options, start, ref0: float, model, objective, mission: harness.Mission,
+          error: float):
+    """The controller ``name`` as laws (the load forecast off by ``error``) and the host law whose step time is
+    reported."""
     throttle = mpc.bus_pid({**hardware, "bus": hardware["bus_in"]}, start, opt.input_reference_v, "input_voltage")
     design = loops.load_sharing_design(hardware["converter"], hardware["bus_dc"], hardware["rig"], CONVERTERS,
                                        (0.5, 0.5))
@@ -137,17 +150,26 @@ def _laws(name: str, hardware, opt: Options, start, ref0: float, model, objectiv
                                  gain=opt.rules_gain_v_per_a,
                                  limits=(opt.bus_min_v, opt.bus_max_v), output="sharing_reference")
         return laws + [follower.law(name)], name
-    return laws + [mpc.energy_manager(name, model, objective, opt, mission, mission.forecast(),
+    return laws + [mpc.energy_manager(name, model, objective, opt, mission, mission.forecast(error),
                                       "sharing_reference")], name
 
 
-def _run(name: str, hardware, opt: Options, topo, plant, mission: harness.Mission, model, objective):
+def _unit(hardware) -> tuple[topologies.Topology, Plant]:
+    """The semi-active topology of ``hardware`` and its plant with the rig's bus-voltage sensor."""
+    topo = topologies.semi_active(*(hardware[r] for r in ("engine", "generator", "rectifier", "converter", "battery",
+                                                            "bus_in", "bus_dc")), n_converters=CONVERTERS)
+    return topo, rigs.with_sensor_lags(topo.plant, {"bus_voltage": hardware["rig"].sensor_lag})
+
+
+def _run(name: str, hardware, opt: Options, topo, plant, mission: harness.Mission, model, objective,
+         error: float = 0.0):
+    """One controller on the unit ``topo`` (its ``plant``: the study's hardware or off it) through ``mission``."""
     conv, bus = hardware["converter"], hardware["bus_dc"]
     load = float(np.median(mission.power))
     ref0 = rigs.converter_reference(conv, bus, opt.start_bus_v, load / opt.start_bus_v / CONVERTERS)
     start = units.held(topo, {f"converter_ref_{k}": ref0 for k in range(1, CONVERTERS + 1)}, load, opt.soc0,
                        opt.input_reference_v, opt.start_bus_v)
-    laws, timed = _laws(name, hardware, opt, start, ref0, model, objective, mission)
+    laws, timed = _laws(name, hardware, opt, start, ref0, model, objective, mission, error)
     x0 = {**start.states, "bus_voltage_measured": start.outputs["bus_voltage"]}
     run = harness.fly(plant, x0, laws, mission, {**start.inputs, **({"sharing_reference": opt.reference_v} if timed else {})},
                       step=hardware["rig"].sample_time,
@@ -175,15 +197,13 @@ def quasi_static(topo, hardware, opt: Options) -> tuple[QuasiStaticModel, float]
 def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
     """The semi-active unit through a flown mission under the thesis' loops and the rule-based power follower."""
     opt, hardware = study.options, study.hardware
-    topo = topologies.semi_active(*(hardware[r] for r in ("engine", "generator", "rectifier", "converter", "battery",
-                                                            "bus_in", "bus_dc")), n_converters=CONVERTERS)
-    plant = rigs.with_sensor_lags(topo.plant, {"bus_voltage": hardware["rig"].sensor_lag})
+    topo, plant = _unit(hardware)
     with ctx.stage("6-DOF flight"):
         mission = flown.flown_mission(hardware, opt.flown, opt.flown_duration_s, opt.conversion_efficiency)
     if opt.duration_s:
         mission = mission.shortened(min(opt.duration_s, mission.duration))
     model, built, objective = None, {}, mpc.objective_of(hardware, opt)
-    if set(opt.controllers) & set(MANAGERS):
+    if set(opt.controllers + opt.robustness) & set(MANAGERS):
         with ctx.stage("quasi-static table"):
             model, build_s = quasi_static(topo, hardware, opt)
         _, grid_error = dp.grid_error(*mpc.dp_problem(model, objective, opt, mission.forecast(), mission))
@@ -194,9 +214,12 @@ def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
     with ctx.stage("missions"):
         for name in ctx.progress(opt.controllers, description="runs"):
             runs[name], figures = _run(name, hardware, opt, topo, plant, mission, model, objective)
-            rows.append({"mission": mission.name, "controller": name, **figures})
+            rows.append({"mission": mission.name, "controller": name, "case": "nominal", **figures})
+    with ctx.stage("robustness"):
+        rows += _robustness(hardware, opt, (topo, plant), mission, model, objective)
     table = pd.DataFrame(rows)
-    metrics = {f"{r['mission']}_{r['controller']}_{k}": float(r[k]) for r in table.to_dict("records") for k in KEYS}
+    metrics = {f"{r['mission']}_{_case(r['case'])}{r['controller']}_{k}": float(r[k])
+               for r in table.to_dict("records") for k in KEYS}
     metrics.update(built)
     figures = {"time_series": mpc.time_series(
         f"Mission {mission.name} on the semi-active unit", runs,
@@ -209,6 +232,19 @@ def mpc_semi_active(study: Study, ctx: RunContext) -> StudyResult:
         figures.update(dict(fast_figures))
         notes.append(bus_layer_semi.note(fast, opt.fast_layer))
     return StudyResult(metrics=metrics, tables={"comparison": table}, figures=figures, notes=notes)
+
+
+def _robustness(hardware, opt: Options, nominal: tuple, mission: harness.Mission, model, objective) -> list[dict]:
+    """The robustness controllers' runs with the unit off their model (:func:`.mpc.robustness_runs`)."""
+    plants = mpc.off_model(hardware, _unit) if opt.robustness else {}
+    return [{"mission": mission.name, "controller": name, "case": case,
+             **_run(name, hardware, opt, *unit, mission, model, objective, error)[1]}
+            for name, case, unit, error in mpc.robustness_runs(opt.robustness, plants, nominal, opt.forecast_error)]
+
+
+def _case(case: str) -> str:
+    """The metric keys' infix of a table row's case: none for the nominal plant, ``robust_<case>_`` off it."""
+    return "" if case == "nominal" else f"robust_{case}_"
 
 
 def _note(table: pd.DataFrame, hardware, opt: Options, built: dict) -> str:
@@ -227,12 +263,26 @@ def _note(table: pd.DataFrame, hardware, opt: Options, built: dict) -> str:
                       f"error {built['dp_grid_error_g']:.2g} g) and "
                       "write the sharing PI's reference that holds it, offset-free from the measured battery current "
                       f"(gain {opt.tracking_gain:g})."]
-    lines += ["", "| controller | fuel g | final SoC | equiv. fuel g | bus RMS err V | violation s | first violation | "
-                  "event | step median ms | step p99 ms | simulated s | run s | x real time |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    if opt.robustness:
+        variants = ", ".join(f"{case} ({role}.{field} x{factor:g})"
+                             for case, (role, field, factor) in mpc.VARIANTS.items())
+        lines += ["", f"Robustness ({', '.join(opt.robustness)}): the plant off the controllers' model (their table "
+                      f"and the loops' designs stay nominal): {variants}; and, for a controller that plans on the load "
+                      f"forecast, the forecast's load x{1 + opt.forecast_error:g} on the nominal plant. vs pid is the "
+                      "equivalent fuel less the pid's in the same case (the nominal pid's for a forecast error, which "
+                      "it does not read): negative, the controller saves fuel; fallbacks count the energy manager's "
+                      "samples its solver failed."]
+    lines += ["", "| case | controller | fuel g | final SoC | equiv. fuel g | vs pid g | bus RMS err V | violation s "
+                  "| first violation | event | fallbacks | step median ms | step p99 ms | simulated s | run s "
+                  "| x real time |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    pid = {r["case"]: r["equiv_fuel_g"] for r in table.to_dict("records") if r["controller"] == "pid"}
     for r in table.to_dict("records"):
-        lines.append(f"| {r['controller']} | {r['fuel_g']:.1f} | {r['final_soc']:.3f} | {r['equiv_fuel_g']:.3f} | "
-                     f"{r['bus_rms_error_v']:.2f} | {r['violation_s']:.1f} | {r['first_violation'] or '-'} | "
-                     f"{r['event'] or '-'} | {r['step_median_ms']:.3f} | {r['step_p99_ms']:.3f} | "
-                     f"{r['simulated_s']:.0f} | {r['run_s']:.1f} | {r['realtime_x']:.0f} |")
+        ref = pid.get(r["case"], pid.get("nominal"))
+        versus = "-" if ref is None else f"{r['equiv_fuel_g'] - ref:+.3f}"
+        lines.append(f"| {r['case']} | {r['controller']} | {r['fuel_g']:.1f} | {r['final_soc']:.3f} | "
+                     f"{r['equiv_fuel_g']:.3f} | {versus} | {r['bus_rms_error_v']:.2f} | {r['violation_s']:.1f} | "
+                     f"{r['first_violation'] or '-'} | {r['event'] or '-'} | {r['fallbacks']:.0f} | "
+                     f"{r['step_median_ms']:.3f} | {r['step_p99_ms']:.3f} | {r['simulated_s']:.0f} | "
+                     f"{r['run_s']:.1f} | {r['realtime_x']:.0f} |")
     return "\n".join(lines)
