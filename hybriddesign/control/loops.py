@@ -32,7 +32,7 @@ from hybriddesign.models import engine as engine_model
 from hybriddesign.models import rectifier as rectifier_model
 from hybriddesign.models.bus import BusParams
 from hybriddesign.models.params import check_quantities, quantity
-from hybriddesign.powertrain import rigs
+from hybriddesign.powertrain import branches, rigs
 from hybriddesign.powertrain.plant import SteadyState
 from hybriddesign.powertrain.topologies import Topology
 
@@ -88,7 +88,7 @@ def bus_voltage_pid(process: BusVoltageProcess, ratios: Sequence[float] = (do.OP
 def held_point(topo: Topology, reference: float, load: Mapping[str, float], soc: float) -> SteadyState:
     """Steady state with the bus held at ``reference`` by the throttle (search started at that bus voltage)."""
     full = topo.plant.unpack("disturbances", topo.plant.pack("disturbances", load))
-    current = full["load_current"] + full["load_conductance"] * reference + full["load_power"] / reference
+    current = branches.load(full, reference)
     return topo.steady_state({"throttle_cmd": 0.3}, load, soc=soc, targets={"bus_voltage": reference},
                              solve_for=["throttle_cmd"], guess={"v_bus": reference, "generator_current": current})
 
@@ -100,7 +100,7 @@ def sharing_held_point(converter: dcdc.ConverterParams, bus: BusParams, topo: To
     load-sharing PI holds it (eq. 5.17-5.21); the search starts at the reference that delivers the load
     current shared equally with the battery idle (:func:`rigs.converter_reference`)."""
     full = topo.plant.unpack("disturbances", topo.plant.pack("disturbances", load))
-    current = full["load_current"] + full["load_conductance"] * reference + full["load_power"] / reference
+    current = branches.load(full, reference)
     converters = [n for n in topo.plant.states if n.startswith("v_converter_")]
     if not current / len(converters) < converter.current_limit:
         raise RuntimeError(f"{topo.plant.name}: load current {current:g} A at {reference:g} V: beyond the "

@@ -28,7 +28,7 @@ def passive(topo: Topology, hardware: Mapping) -> Unit:
     battery = hardware["battery"]
 
     def start(current: float, power: float, soc: float) -> dict[str, float]:
-        v = float(bat.ocv(battery, soc)) - float(bat.resistance(battery, soc)) * current - 0.4
+        v = float(bat.rint_voltage(battery, soc, current)) - 0.4
         return {"v_bus": v, "generator_current": max(power / v - current, 0.5),
                 "v1": bat.polarisation(battery)[0] * current}
 
@@ -73,8 +73,7 @@ def semi_active(topo: Topology, hardware: Mapping, converters: int, input_voltag
         # the seed's engine with the DC side where the battery gives ``current`` through its diode (Newton from a
         # blocked diode stalls: the battery current does not move with the bus voltage there)
         v1 = bat.polarisation(battery)[0] * current
-        v = float(bat.ocv(battery, soc)) - float(bat.resistance(battery, soc)) * current - v1 \
-            - bus.diode_forward_voltage - bus.diode_resistance * current
+        v = float(bat.rint_voltage(battery, soc, current)) - v1 - bus.diode_forward_voltage - bus.diode_resistance * current
         ref = rigs.converter_reference(converter, bus, v, max(power / v - current, 1.0) / converters)
         return {**seed.states, **{f"v_converter_{k}": ref for k in range(1, converters + 1)}, "v_dc": v, "v1": v1,
                 "throttle_cmd": seed.inputs["throttle_cmd"], "converter_ref": ref}
